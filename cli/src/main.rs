@@ -1,0 +1,48 @@
+//! `fetchrl`: one command line for the whole system. Subcommands live in their own modules; this
+//! file only parses and dispatches.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod env_cmd;
+
+#[derive(Parser)]
+#[command(
+    name = "fetchrl",
+    version,
+    about = "Distributed off-policy RL for the MuJoCo Fetch tasks"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect, replay and benchmark the Fetch environments.
+    Env {
+        #[command(subcommand)]
+        command: env_cmd::EnvCommand,
+    },
+}
+
+/// Exit code for input the user can fix (bad scenario file, bad arguments).
+pub const EXIT_BAD_INPUT: u8 = 2;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Env { command } => env_cmd::run(command),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("fetchrl: error: {err:#}");
+            let bad_input = err
+                .chain()
+                .any(|c| c.downcast_ref::<env_cmd::BadScenario>().is_some());
+            ExitCode::from(if bad_input { EXIT_BAD_INPUT } else { 1 })
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! Behaviour of the Fetch envs that needs no Python reference: determinism, clipping, reset_to,
+//! observation layout, episode length. (Step-for-step agreement with gymnasium-robotics is checked by
+//! tests/conformance, run from scripts/test.sh.)
+
+mod common;
+
+use fetch_env::{FetchEnv, GoalEnv, Task, MAX_EPISODE_STEPS};
+
+fn episode(env: &mut FetchEnv, seed: u64) -> Vec<fetch_env::Step> {
+    env.reset(Some(seed));
+    let mut out = Vec::new();
+    for t in 0..MAX_EPISODE_STEPS {
+        let x = (t as f64 * 0.37 + seed as f64).sin();
+        out.push(env.step([x, -x, 0.5 * x, x.cos()]));
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_episode_bit_for_bit() {
+    let assets = common::assets();
+    for task in Task::ALL {
+        let mut a = FetchEnv::new(task, &assets).unwrap();
+        let mut b = FetchEnv::new(task, &assets).unwrap();
+        let ea = episode(&mut a, 7);
+        // b runs another episode first: reset must erase all history.
+        episode(&mut b, 3);
+        let eb = episode(&mut b, 7);
+        assert_eq!(ea, eb, "{task}");
+        let ra = a.reset(Some(11));
+        let rc = a.reset(Some(12));
+        assert_ne!(
+            ra.desired_goal, rc.desired_goal,
+            "{task}: different seeds must draw different goals"
+        );
+    }
+}
+
+#[test]
+fn actions_are_clipped_to_unit_box() {
+    let assets = common::assets();
+    let mut env = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+    let run = |env: &mut FetchEnv, a: [f64; 4]| {
+        env.reset(Some(5));
+        (0..5).map(|_| env.step(a)).collect::<Vec<_>>()
+    };
+    assert_eq!(
+        run(&mut env, [7.0, -3.0, 1.5, -9.0]),
+        run(&mut env, [1.0, -1.0, 1.0, -1.0])
+    );
+    assert_ne!(
+        run(&mut env, [0.5, -1.0, 1.0, -1.0]),
+        run(&mut env, [1.0, -1.0, 1.0, -1.0])
+    );
+}
+
+#[test]
+fn reset_to_reproduces_reset() {
+    let assets = common::assets();
+    for task in Task::ALL {
+        let mut env = FetchEnv::new(task, &assets).unwrap();
+        let obs = env.reset(Some(21));
+        let xy = task
+            .spec()
+            .has_object
+            .then(|| [obs.achieved_goal[0], obs.achieved_goal[1]]);
+        let again = env.reset_to(xy, obs.desired_goal).unwrap();
+        assert_eq!(obs, again, "{task}");
+        assert_eq!(again.observation().len(), task.obs_dim());
+    }
+}
+
+#[test]
+fn reset_to_rejects_bad_input() {
+    let assets = common::assets();
+    let mut reach = FetchEnv::new(Task::Reach, &assets).unwrap();
+    assert!(reach.reset_to(Some([1.0, 0.7]), [1.3, 0.7, 0.5]).is_err());
+    assert!(reach.reset_to(None, [f64::NAN, 0.7, 0.5]).is_err());
+    let mut push = FetchEnv::new(Task::Push, &assets).unwrap();
+    assert!(push
+        .reset_to(Some([f64::INFINITY, 0.7]), [1.3, 0.7, 0.42])
+        .is_err());
+    let obs = push.reset_to(Some([1.3, 0.8]), [1.3, 0.7, 0.42]).unwrap();
+    assert_eq!(&obs.achieved_goal[..2], &[1.3, 0.8]);
+}
+
+#[test]
+fn sampling_follows_the_v4_ranges() {
+    let assets = common::assets();
+    for task in Task::ALL {
+        let spec = task.spec();
+        let mut env = FetchEnv::new(task, &assets).unwrap();
+        let g0 = env.initial_gripper_xpos();
+        let mut lifted = 0;
+        for seed in 0..200 {
+            let obs = env.reset(Some(seed));
+            let goal = obs.desired_goal;
+            for k in 0..2 {
+                let c = g0[k] + spec.target_offset[k];
+                assert!(
+                    (goal[k] - c).abs() <= spec.target_range,
+                    "{task} seed {seed}: {goal:?}"
+                );
+            }
+            if spec.has_object {
+                let o = obs.achieved_goal;
+                let d = ((o[0] - g0[0]).powi(2) + (o[1] - g0[1]).powi(2)).sqrt();
+                assert!(d >= 0.1, "{task}: object {d} m from the gripper");
+                assert!(
+                    (o[0] - g0[0]).abs() <= spec.obj_range
+                        && (o[1] - g0[1]).abs() <= spec.obj_range
+                );
+                // Goal height: height_offset (the object's settled height, within a millimetre of
+                // its height at reset), or lifted by at most 0.45 when in the air.
+                let table = obs.observation[5];
+                assert!(
+                    goal[2] >= table - 1e-3 && goal[2] <= table + 0.45 + 1e-3,
+                    "{task}: {goal:?}"
+                );
+                lifted += (goal[2] > table + 2e-3) as usize;
+            } else {
+                assert!((goal[2] - g0[2]).abs() <= spec.target_range);
+            }
+        }
+        if task == Task::PickAndPlace {
+            assert!(
+                (60..140).contains(&lifted),
+                "about half the goals are in the air, got {lifted}/200"
+            );
+        } else if spec.has_object {
+            assert_eq!(lifted, 0, "{task}: goals stay on the table");
+        }
+    }
+}
+
+#[test]
+fn episodes_truncate_at_fifty_steps_and_blocked_fingers_stay_shut() {
+    let assets = common::assets();
+    let mut env = FetchEnv::new(Task::Push, &assets).unwrap();
+    env.reset(Some(1));
+    for t in 1..=MAX_EPISODE_STEPS {
+        let s = env.step([0.3, 0.1, -0.2, 1.0]);
+        assert_eq!(s.truncated, t == MAX_EPISODE_STEPS, "step {t}");
+        // block_gripper: finger qpos forced to 0 after every step (observation entries 9, 10).
+        assert_eq!(&s.obs.observation[9..11], &[0.0, 0.0]);
+        assert_eq!(s.reward, if s.is_success { 0.0 } else { -1.0 });
+    }
+}
+
+#[test]
+fn compute_reward_matches_step_rewards() {
+    let assets = common::assets();
+    let mut env = FetchEnv::new(Task::Reach, &assets).unwrap();
+    let goal = env.reset(Some(4)).desired_goal;
+    let (mut achieved, mut desired, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
+    // Drive toward the goal so both rewards occur.
+    let mut obs = env.reset_to(None, goal).unwrap();
+    for _ in 0..20 {
+        let mut a = [0.0; 4];
+        for k in 0..3 {
+            a[k] = 10.0 * (goal[k] - obs.achieved_goal[k]);
+        }
+        let s = env.step(a);
+        obs = s.obs;
+        achieved.extend(s.obs.achieved_goal);
+        desired.extend(s.obs.desired_goal);
+        rewards.push(s.reward as f32);
+    }
+    let mut batch = vec![0.0f32; rewards.len()];
+    env.compute_reward(&achieved, &desired, &mut batch);
+    assert_eq!(batch, rewards);
+    assert!(
+        rewards.contains(&0.0) && rewards.contains(&-1.0),
+        "{rewards:?}"
+    );
+}

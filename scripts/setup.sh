@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Sets up a fresh machine for fetchrl: Debian packages (MuJoCo 2.2.2), the Fetch assets, and — with
+# --test — the Python reference environment used by the conformance and cross-check tests.
+# Idempotent; safe to rerun.
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+want_test=0
+[ "${1:-}" = "--test" ] && want_test=1
+
+need=()
+for pkg in libmujoco-dev python3-venv; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+done
+if [ ${#need[@]} -gt 0 ]; then
+  sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_=sudo
+  echo "setup: installing ${need[*]}"
+  $sudo_ apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+
+"$here/scripts/fetch-assets.sh"
+
+if [ $want_test -eq 1 ]; then
+  venv="$here/.venv-ref"
+  req="$here/tests/conformance/requirements.txt"
+  if [ ! -x "$venv/bin/python" ] || ! cmp -s "$req" "$venv/.requirements"; then
+    echo "setup: creating the Python reference venv in $venv"
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$req"
+    cp "$req" "$venv/.requirements"
+  fi
+fi

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
+# the conformance run against gymnasium-robotics.
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+cd "$here"
+scripts/setup.sh --test
+cargo build --release --locked
+cargo test --workspace --release --locked
+tests/conformance/run.sh
