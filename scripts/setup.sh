@@ -22,12 +22,13 @@ fi
 
 if [ $want_test -eq 1 ]; then
   venv="$here/.venv-ref"
-  req="$here/tests/conformance/requirements.txt"
-  if [ ! -x "$venv/bin/python" ] || ! cmp -s "$req" "$venv/.requirements"; then
-    echo "setup: creating the Python reference venv in $venv"
+  reqs=("$here/tests/conformance/requirements.txt" "$here/tests/crosscheck/requirements.txt")
+  want=$(cat "${reqs[@]}")
+  if [ ! -x "$venv/bin/python" ] || [ "$want" != "$(cat "$venv/.requirements" 2>/dev/null)" ]; then
+    echo "setup: creating the Python reference venv in $venv (gymnasium-robotics, mujoco, torch)"
     rm -rf "$venv"
     python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$req"
-    cp "$req" "$venv/.requirements"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check "${reqs[@]/#/-r}"
+    printf '%s' "$want" > "$venv/.requirements"
   fi
 fi

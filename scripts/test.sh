@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
-# the conformance run against gymnasium-robotics.
+# the conformance run against gymnasium-robotics and the update cross-check against PyTorch.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -8,3 +8,4 @@ scripts/setup.sh --test
 cargo build --release --locked
 cargo test --workspace --release --locked
 tests/conformance/run.sh
+tests/crosscheck/run.sh

@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench_cmd;
+mod dev_cmd;
 mod env_cmd;
 
 #[derive(Parser)]
@@ -25,6 +27,17 @@ enum Command {
         #[command(subcommand)]
         command: env_cmd::EnvCommand,
     },
+    /// Benchmarks of the learning engine.
+    Bench {
+        #[command(subcommand)]
+        command: bench_cmd::BenchCommand,
+    },
+    /// Developer tools (cross-check dumps).
+    #[command(hide = true)]
+    Dev {
+        #[command(subcommand)]
+        command: dev_cmd::DevCommand,
+    },
 }
 
 /// Exit code for input the user can fix (bad scenario file, bad arguments).
@@ -34,6 +47,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Env { command } => env_cmd::run(command),
+        Command::Bench { command } => bench_cmd::run(command),
+        Command::Dev { command } => dev_cmd::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -190,11 +190,7 @@ impl<T: Scalar> Mlp<T> {
                     1,
                 );
             }
-            for row in out.chunks_exact_mut(l.fan_out) {
-                for (y, &bias) in row.iter_mut().zip(b) {
-                    *y = l.act.apply(*y + bias);
-                }
-            }
+            add_bias_and_activate(out, b, l.act);
         }
         let last = self.layers.len() - 1;
         &ws.outputs[last][..batch * self.output_dim()]
@@ -207,6 +203,7 @@ impl<T: Scalar> Mlp<T> {
     ///   `accumulate`, else overwritten. Pass `None` to skip weight gradients entirely (the actor's
     ///   loss needs only dQ/da through the critic).
     /// - `d_input`: when given, receives dL/dx (`batch × input_dim`), overwritten.
+    #[allow(clippy::too_many_arguments)]
     pub fn backward(
         &self,
         x: &[T],
@@ -244,13 +241,9 @@ impl<T: Scalar> Mlp<T> {
         } = ws;
         // delta = d_out ⊙ act'(output of the last layer)
         let last = &self.layers[n - 1];
-        for ((d, &g), &y) in delta[..batch * last.fan_out]
-            .iter_mut()
-            .zip(d_out)
-            .zip(&outputs[n - 1])
-        {
-            *d = g * last.act.derivative_from_output(y);
-        }
+        let d = &mut delta[..batch * last.fan_out];
+        d.copy_from_slice(d_out);
+        scale_by_derivative(d, &outputs[n - 1], last.act);
         let mut d_input = d_input;
         for i in (0..n).rev() {
             let l = &self.layers[i];
@@ -328,15 +321,44 @@ impl<T: Scalar> Mlp<T> {
             }
             if i > 0 {
                 let prev = &self.layers[i - 1];
-                for (d, &y) in delta_next[..batch * l.fan_in]
-                    .iter_mut()
-                    .zip(&outputs[i - 1])
-                {
-                    *d *= prev.act.derivative_from_output(y);
-                }
+                scale_by_derivative(
+                    &mut delta_next[..batch * l.fan_in],
+                    &outputs[i - 1],
+                    prev.act,
+                );
                 std::mem::swap(delta, delta_next);
             }
         }
+    }
+}
+
+/// `y = act(y + b)` row by row; the activation is matched once so each loop vectorises.
+fn add_bias_and_activate<T: Scalar>(out: &mut [T], b: &[T], act: Activation) {
+    let rows = out.chunks_exact_mut(b.len());
+    match act {
+        Activation::Identity => rows.for_each(|r| r.iter_mut().zip(b).for_each(|(y, &b)| *y += b)),
+        Activation::Relu => rows.for_each(|r| {
+            r.iter_mut().zip(b).for_each(|(y, &b)| {
+                let v = *y + b;
+                *y = if v > T::ZERO { v } else { T::ZERO };
+            })
+        }),
+        Activation::Tanh => {
+            rows.for_each(|r| r.iter_mut().zip(b).for_each(|(y, &b)| *y = (*y + b).tanh()))
+        }
+    }
+}
+
+/// `d *= act'(y)` elementwise, from the stored outputs `y`.
+fn scale_by_derivative<T: Scalar>(d: &mut [T], y: &[T], act: Activation) {
+    match act {
+        Activation::Identity => {}
+        Activation::Relu => d.iter_mut().zip(y).for_each(|(d, &y)| {
+            if y <= T::ZERO {
+                *d = T::ZERO;
+            }
+        }),
+        Activation::Tanh => d.iter_mut().zip(y).for_each(|(d, &y)| *d *= T::ONE - y * y),
     }
 }
 

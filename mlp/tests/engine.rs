@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)]
 //! The engine against independent references: central finite differences in f64 for every
 //! gradient, f32 against f64, threads against one thread, save → load, and inference against the
 //! training forward.

@@ -1,0 +1,227 @@
+//! Hyperparameters of the three algorithms, grouped as the papers group them. `Default` values are
+//! the seed study's (`paper` preset); the HER-baselines values are in [`AgentConfig::baselines`].
+
+use serde::{Deserialize, Serialize};
+
+/// Which algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algo {
+    Ddpg,
+    Td3,
+    Sac,
+}
+
+impl std::str::FromStr for Algo {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "ddpg" => Ok(Algo::Ddpg),
+            "td3" => Ok(Algo::Td3),
+            "sac" => Ok(Algo::Sac),
+            _ => Err(format!(
+                "unknown algorithm {s:?}: expected ddpg, td3 or sac"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algo::Ddpg => "ddpg",
+            Algo::Td3 => "td3",
+            Algo::Sac => "sac",
+        })
+    }
+}
+
+/// Everything an agent needs to build its networks and run updates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AgentConfig {
+    pub algo: Algo,
+    /// Network input: normalised observation ++ normalised goal (28 for the object tasks, 13 Reach).
+    pub input_dim: usize,
+    /// Action dimension (4 for Fetch).
+    pub action_dim: usize,
+    /// Hidden widths of actor and critics. Study: 3 × 256 (DDPG, TD3), 2 × 256 (SAC).
+    pub hidden: Vec<usize>,
+    /// Actor learning rate. Study: 1e-4; baselines: 1e-3.
+    pub actor_lr: f64,
+    /// Critic learning rate. Study: 1e-4; baselines: 1e-3.
+    pub critic_lr: f64,
+    /// Discount γ. 0.98.
+    pub gamma: f64,
+    /// Polyak step τ: target ← (1−τ)·target + τ·online. Study "polyak 0.05" (baselines' 0.95 on the target).
+    pub tau: f64,
+    /// Updates between Polyak steps. 40 = once per cycle of 40 batches (baselines).
+    pub target_update_every: usize,
+    /// Clip TD targets to [−1/(1−γ), 0], valid because rewards are −1/0 (baselines' clip_return).
+    pub clip_target: bool,
+    /// Weight of mean(a²) in the actor loss (baselines' action_l2). 1.0.
+    pub action_l2: f64,
+    /// Batch size. 256.
+    pub batch_size: usize,
+    /// Worker threads for one update (the batch is split across them).
+    pub threads: usize,
+    /// Exploration (DDPG, TD3): std of Gaussian action noise. 0.2.
+    pub noise_eps: f64,
+    /// Exploration (DDPG, TD3): probability of a uniformly random action. 0.3.
+    pub random_eps: f64,
+    pub td3: Td3Config,
+    pub sac: SacConfig,
+    /// Adam β1, β2, ε (PyTorch defaults).
+    pub adam_betas: (f64, f64),
+    pub adam_eps: f64,
+}
+
+/// TD3 (Fujimoto et al. 2018).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Td3Config {
+    /// Target policy smoothing noise std. 0.2.
+    pub policy_noise: f64,
+    /// Smoothing noise clip. 0.5.
+    pub noise_clip: f64,
+    /// Critic updates per actor update. 2.
+    pub policy_delay: usize,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Td3Config {
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            policy_delay: 2,
+        }
+    }
+}
+
+/// SAC (Haarnoja et al. 2018).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Entropy temperature α (initial value when auto-tuned). Study: fixed; 0.2.
+    pub alpha: f64,
+    /// Tune α towards `target_entropy` (SAC v2).
+    pub autotune: bool,
+    /// Learning rate of log α. 3e-4... the study's 1e-4 when None.
+    pub alpha_lr: Option<f64>,
+    /// Target entropy; −|A| when None.
+    pub target_entropy: Option<f64>,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        SacConfig {
+            alpha: 0.2,
+            autotune: false,
+            alpha_lr: None,
+            target_entropy: None,
+        }
+    }
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            algo: Algo::Ddpg,
+            input_dim: 28,
+            action_dim: 4,
+            hidden: vec![256, 256, 256],
+            actor_lr: 1e-4,
+            critic_lr: 1e-4,
+            gamma: 0.98,
+            tau: 0.05,
+            target_update_every: 40,
+            clip_target: true,
+            action_l2: 1.0,
+            batch_size: 256,
+            threads: 1,
+            noise_eps: 0.2,
+            random_eps: 0.3,
+            td3: Td3Config::default(),
+            sac: SacConfig::default(),
+            adam_betas: (0.9, 0.999),
+            adam_eps: 1e-8,
+        }
+    }
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("invalid agent config: {0}")]
+pub struct ConfigError(pub String);
+
+impl AgentConfig {
+    /// The seed study's settings for `algo` (2 × 256 for SAC).
+    pub fn paper(algo: Algo) -> Self {
+        let hidden = if algo == Algo::Sac {
+            vec![256, 256]
+        } else {
+            vec![256, 256, 256]
+        };
+        AgentConfig {
+            algo,
+            hidden,
+            ..Default::default()
+        }
+    }
+
+    /// OpenAI baselines' HER defaults for `algo` (lr 1e-3; α auto-tuned for SAC).
+    pub fn baselines(algo: Algo) -> Self {
+        let mut c = Self::paper(algo);
+        c.actor_lr = 1e-3;
+        c.critic_lr = 1e-3;
+        c.hidden = vec![256, 256, 256];
+        if algo == Algo::Sac {
+            c.sac.autotune = true;
+        }
+        c
+    }
+
+    /// Checks the combinations that cannot work.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError(m));
+        if self.input_dim == 0 || self.action_dim == 0 {
+            return bad("input_dim and action_dim must be positive".into());
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!(
+                "hidden {:?} needs at least one positive width",
+                self.hidden
+            ));
+        }
+        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
+            if !(lr > 0.0 && lr.is_finite()) {
+                return bad(format!("{name} = {lr} must be positive"));
+            }
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad(format!("gamma = {} must be in [0, 1)", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau = {} must be in (0, 1]", self.tau));
+        }
+        if self.batch_size == 0 || self.threads == 0 || self.target_update_every == 0 {
+            return bad("batch_size, threads and target_update_every must be positive".into());
+        }
+        if self.threads > self.batch_size {
+            return bad(format!(
+                "{} threads for a batch of {}",
+                self.threads, self.batch_size
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.random_eps) || self.noise_eps < 0.0 {
+            return bad("random_eps must be in [0, 1] and noise_eps ≥ 0".into());
+        }
+        if self.td3.policy_delay == 0 {
+            return bad("td3.policy_delay must be positive".into());
+        }
+        if self.sac.alpha <= 0.0 {
+            return bad(format!("sac.alpha = {} must be positive", self.sac.alpha));
+        }
+        Ok(())
+    }
+}
