@@ -103,7 +103,10 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
     agent.reduce_actor();
     agent.step_critics(1);
     agent.step_actor();
-    if agent.updates.is_multiple_of(agent.cfg.target_update_every as u64) {
+    if agent
+        .updates
+        .is_multiple_of(agent.cfg.target_update_every as u64)
+    {
         agent.update_targets();
     }
     Metrics {

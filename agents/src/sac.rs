@@ -175,7 +175,10 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
             .update(&mut p, &[agent.grads.log_alpha]);
         agent.nets.log_alpha = p[0];
     }
-    if agent.updates.is_multiple_of(agent.cfg.target_update_every as u64) {
+    if agent
+        .updates
+        .is_multiple_of(agent.cfg.target_update_every as u64)
+    {
         agent.update_targets();
     }
     Metrics {

@@ -73,7 +73,10 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
 
     // Delayed policy step: every policy_delay critic updates, with the just-updated critic 1.
     let mut actor_loss = None;
-    if agent.updates.is_multiple_of(agent.cfg.td3.policy_delay as u64) {
+    if agent
+        .updates
+        .is_multiple_of(agent.cfg.td3.policy_delay as u64)
+    {
         let cfg = &agent.cfg;
         let l2 = (2.0 * cfg.action_l2 / (b * a_dim) as f64) as f32;
         let (actor, critic) = (&agent.nets.actor, &agent.nets.critics[0]);
@@ -119,7 +122,10 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
         agent.step_actor();
         actor_loss = Some(agent.stat(|s| s.actor_loss) / b as f64);
         // Targets move on the delayed schedule too (and no more often than target_update_every).
-        if agent.updates.is_multiple_of(agent.cfg.target_update_every as u64) {
+        if agent
+            .updates
+            .is_multiple_of(agent.cfg.target_update_every as u64)
+        {
             agent.update_targets();
         }
     }

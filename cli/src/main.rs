@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bench_cmd;
 mod dev_cmd;
 mod env_cmd;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -27,6 +28,10 @@ enum Command {
         #[command(subcommand)]
         command: env_cmd::EnvCommand,
     },
+    /// Train a policy (single process: env, replay and updates in this process).
+    Train(train_cmd::TrainArgs),
+    /// Deterministic success rate of a checkpointed policy.
+    Eval(train_cmd::EvalArgs),
     /// Benchmarks of the learning engine.
     Bench {
         #[command(subcommand)]
@@ -48,6 +53,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Env { command } => env_cmd::run(command),
         Command::Bench { command } => bench_cmd::run(command),
+        Command::Train(args) => train_cmd::train(args),
+        Command::Eval(args) => train_cmd::eval(args),
         Command::Dev { command } => dev_cmd::run(command),
     };
     match result {

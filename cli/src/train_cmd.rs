@@ -1,0 +1,185 @@
+//! `fetchrl train` (single process for now) and `fetchrl eval`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use agents::Algo;
+use anyhow::{Context, Result};
+use clap::Args;
+use fetch_env::{Assets, Task};
+use indicatif::{ProgressBar, ProgressStyle};
+use learner::{checkpoint, Preset, TrainConfig, Trainer};
+
+#[derive(Args)]
+pub struct TrainArgs {
+    #[arg(long, default_value = "push")]
+    pub task: Task,
+    #[arg(long, default_value = "ddpg")]
+    pub algo: Algo,
+    #[arg(long, default_value = "paper")]
+    pub preset: Preset,
+    /// A TOML file with any subset of the config's fields (applied over the preset).
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Override any field: `--set agent.actor_lr=1e-3 --set replay.replay_k=8` (applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Threads for the learner's updates (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Run directory: config.toml, metrics.jsonl, checkpoint/.
+    #[arg(long, default_value = "runs/latest")]
+    pub out: PathBuf,
+    /// Continue the run in this directory from its checkpoint.
+    #[arg(long, conflicts_with_all = ["config", "overrides"])]
+    pub resume: Option<PathBuf>,
+    /// No progress bar; one line per epoch on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// A run directory with a checkpoint.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+pub fn train(args: TrainArgs) -> Result<()> {
+    let assets = Assets::locate()?;
+    let (mut trainer, run) = match &args.resume {
+        Some(run) => {
+            let mut cfg = checkpoint::load_config(run)?;
+            if let Some(e) = args.epochs {
+                cfg.epochs = e;
+            }
+            let mut t = Trainer::new(cfg, &assets)?;
+            checkpoint::restore(&mut t, run)?;
+            eprintln!("resuming {} at epoch {}", run.display(), t.counters().epoch);
+            (t, run.clone())
+        }
+        None => {
+            let mut overrides = args.overrides.clone();
+            if let Some(e) = args.epochs {
+                overrides.push(format!("epochs={e}"));
+            }
+            if let Some(s) = args.seed {
+                overrides.push(format!("seed={s}"));
+            }
+            let threads = args.threads.unwrap_or_else(cores);
+            overrides.push(format!("agent.threads={threads}"));
+            let cfg = TrainConfig::resolve(
+                args.preset,
+                args.task,
+                args.algo,
+                args.config.as_deref(),
+                &overrides,
+            )?;
+            std::fs::create_dir_all(&args.out)
+                .with_context(|| format!("creating {}", args.out.display()))?;
+            std::fs::write(args.out.join("config.toml"), cfg.to_toml())?;
+            // A fresh run starts a fresh metrics file.
+            std::fs::write(args.out.join("metrics.jsonl"), "")?;
+            (Trainer::new(cfg, &assets)?, args.out.clone())
+        }
+    };
+    run_epochs(&mut trainer, &run, args.quiet)
+}
+
+fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
+    let cfg = trainer.config().clone();
+    let metrics_path = run.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)?;
+    let first = trainer.counters().epoch;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((cfg.epochs - first.min(cfg.epochs)) as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} epochs  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    eprintln!(
+        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s) → {}",
+        cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.episodes_per_epoch,
+        cfg.updates_per_episode, cfg.agent.threads, run.display()
+    );
+    let mut last_success = f64::NAN;
+    while trainer.counters().epoch < cfg.epochs {
+        let t0 = std::time::Instant::now();
+        let (steps0, updates0) = (trainer.counters().env_steps, trainer.agent().updates());
+        let epoch = trainer.counters().epoch + 1;
+        let m = trainer.run_epoch(|i, n| {
+            let secs = t0.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!(
+                "epoch {epoch} episode {i}/{n}  success {last_success:.2}  {:.0} env steps/s  {:.0} updates/s",
+                (i * fetch_env::MAX_EPISODE_STEPS) as f64 / secs,
+                (i * cfg.updates_per_episode) as f64 / secs,
+            ));
+        })?;
+        last_success = m.success_rate;
+        writeln!(metrics, "{}", serde_json::to_string(&m)?)?;
+        metrics.flush()?;
+        let secs = t0.elapsed().as_secs_f64();
+        let line = format!(
+            "epoch {:>3}  success {:.2}  dist {:.3}  critic {:.4}  q {:.2}  {:.0} env steps/s  {:.0} updates/s  {:.1} s",
+            m.epoch, m.success_rate, m.mean_final_distance, m.critic_loss, m.q_mean,
+            (m.env_steps - steps0) as f64 / secs, (m.updates - updates0) as f64 / secs, secs
+        );
+        if quiet {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+        bar.inc(1);
+        if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs {
+            checkpoint::save(trainer, run)?;
+        }
+    }
+    bar.finish_and_clear();
+    eprintln!(
+        "done: {} (metrics in {})",
+        run.display(),
+        metrics_path.display()
+    );
+    Ok(())
+}
+
+pub fn eval(args: EvalArgs) -> Result<()> {
+    anyhow::ensure!(args.episodes > 0, "--episodes must be positive");
+    let assets = Assets::locate()?;
+    let cfg = checkpoint::load_config(&args.checkpoint)?;
+    let mut trainer = Trainer::new(cfg, &assets)?;
+    checkpoint::restore(&mut trainer, &args.checkpoint)?;
+    // Test seeds of an epoch past the run's own, so these episodes are new to it.
+    let r = trainer.evaluate(usize::MAX >> 24, args.episodes);
+    println!(
+        "{}",
+        serde_json::json!({
+            "task": trainer.config().task,
+            "algo": trainer.config().agent.algo,
+            "epoch": trainer.counters().epoch,
+            "episodes": args.episodes,
+            "success_rate": r.success_rate,
+            "mean_final_distance": r.mean_final_distance,
+        })
+    );
+    Ok(())
+}

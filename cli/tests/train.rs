@@ -1,0 +1,131 @@
+//! `fetchrl train` and `fetchrl eval` through the real binary: the learning test (Reach with DDPG
+//! must be solved within a small fixed budget), resume, and bad configurations.
+
+use std::path::Path;
+use std::process::Command;
+
+fn fetchrl(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_fetchrl"))
+        .args(args)
+        .output()
+        .expect("run fetchrl")
+}
+
+fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-learn-reach-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    // 2 epochs × 20 episodes (2,000 steps, 1,600 updates), 20 test episodes each.
+    let out = fetchrl(&[
+        "train",
+        "--task",
+        "reach",
+        "--algo",
+        "ddpg",
+        "--preset",
+        "baselines",
+        "--epochs",
+        "2",
+        "--seed",
+        "1",
+        "--set",
+        "episodes_per_epoch=20",
+        "--set",
+        "eval_episodes=20",
+        "--set",
+        "checkpoint_every=1",
+        "--out",
+        d,
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = metrics(&dir);
+    assert_eq!(m.len(), 2);
+    let last = &m[1];
+    for key in [
+        "epoch",
+        "success_rate",
+        "mean_final_distance",
+        "env_steps",
+        "episodes",
+        "updates",
+        "wall_s",
+        "critic_loss",
+        "actor_loss",
+        "q_mean",
+        "alpha",
+    ] {
+        assert!(last.get(key).is_some(), "metrics line lacks {key}: {last}");
+    }
+    assert_eq!(last["env_steps"], 2000);
+    assert_eq!(last["updates"], 1600);
+    let success = last["success_rate"].as_f64().unwrap();
+    assert!(
+        success >= 0.9,
+        "Reach success after 40 episodes: {success} (metrics {m:?})"
+    );
+    assert!(
+        dir.join("config.toml").is_file() && dir.join("checkpoint/state.safetensors").is_file()
+    );
+
+    let eval = fetchrl(&["eval", "--checkpoint", d, "--episodes", "20"]);
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert!(e["success_rate"].as_f64().unwrap() >= 0.9, "{e}");
+
+    let resumed = fetchrl(&["train", "--resume", d, "--epochs", "3", "--quiet"]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let m = metrics(&dir);
+    assert_eq!(m.len(), 3);
+    assert_eq!(m[2]["epoch"], 3);
+    assert_eq!(m[2]["updates"], 2400);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_configurations_fail_clearly() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-badcfg-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let cases: [(&[&str], &str); 3] = [
+        (&["--set", "agent.gamma=2"], "gamma"),
+        (&["--set", "agent.nope=1"], "nope"),
+        (
+            &["--config", "/nonexistent/cfg.toml"],
+            "/nonexistent/cfg.toml",
+        ),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec![
+            "train", "--task", "reach", "--epochs", "1", "--out", d, "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let out = fetchrl(&args);
+        assert!(!out.status.success(), "{extra:?} must fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{extra:?}: {err}");
+    }
+    let out = fetchrl(&["eval", "--checkpoint", "/nonexistent/run"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/run"));
+    std::fs::remove_dir_all(&dir).ok();
+}

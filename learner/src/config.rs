@@ -1,0 +1,293 @@
+//! Training configuration: presets, a TOML file, and `section.field=value` overrides, resolved in
+//! that order into one typed [`TrainConfig`] (written next to the results).
+
+use agents::{AgentConfig, Algo};
+use fetch_env::{RewardType, Task};
+use replay::ReplayConfig;
+use serde::{Deserialize, Serialize};
+
+/// Named starting points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// The seed study: lr 1e-4, γ 0.98, polyak 0.05, 3×256 (SAC 2×256), fixed α, 400 × 50 episodes.
+    Paper,
+    /// OpenAI baselines' HER: lr 1e-3, 3×256, α auto-tuned for SAC.
+    Baselines,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Preset::Paper),
+            "baselines" => Ok(Preset::Baselines),
+            _ => Err(format!("unknown preset {s:?}: expected paper or baselines")),
+        }
+    }
+}
+
+/// Everything a training run is made of.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub task: Task,
+    pub preset: Preset,
+    /// Run seed: networks, exploration, replay sampling, episode seeds.
+    pub seed: u64,
+    /// Epochs to train. Study: 400.
+    pub epochs: usize,
+    /// Episodes collected per epoch. Study: 50.
+    pub episodes_per_epoch: usize,
+    /// Updates after each collected episode. 40 (2,000 per epoch).
+    pub updates_per_episode: usize,
+    /// Deterministic test episodes per epoch. 10.
+    pub eval_episodes: usize,
+    /// Epochs between checkpoints (and always at the end). 10.
+    pub checkpoint_every: usize,
+    /// Sparse (−1/0) or dense (−distance).
+    pub reward_type: RewardType,
+    pub agent: AgentConfig,
+    pub replay: ReplayConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("config file {path} is not valid TOML: {source}")]
+    Parse {
+        path: String,
+        source: toml::de::Error,
+    },
+    #[error("override {0:?} must look like section.field=value")]
+    OverrideSyntax(String),
+    #[error("override {key}: {message}")]
+    Override { key: String, message: String },
+    #[error("configuration is invalid: {0}")]
+    Invalid(String),
+}
+
+impl TrainConfig {
+    /// The preset for `task` and `algo`.
+    pub fn preset(preset: Preset, task: Task, algo: Algo) -> Self {
+        let mut agent = match preset {
+            Preset::Paper => AgentConfig::paper(algo),
+            Preset::Baselines => AgentConfig::baselines(algo),
+        };
+        agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
+        agent.action_dim = fetch_env::ACTION_DIM;
+        TrainConfig {
+            task,
+            preset,
+            seed: 0,
+            epochs: 400,
+            episodes_per_epoch: 50,
+            updates_per_episode: 40,
+            eval_episodes: 10,
+            checkpoint_every: 10,
+            reward_type: RewardType::Sparse,
+            agent,
+            replay: ReplayConfig::default(),
+        }
+    }
+
+    /// Resolves preset → `file` (TOML, any subset of fields) → `overrides` (`a.b=value`, value
+    /// parsed as TOML, else taken as a string), then validates.
+    pub fn resolve(
+        preset: Preset,
+        task: Task,
+        algo: Algo,
+        file: Option<&str>,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
+        let base = Self::preset(preset, task, algo);
+        let mut tree =
+            toml::Value::try_from(&base).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        if let Some(path) = file {
+            let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.into(),
+                source,
+            })?;
+            let layer: toml::Value =
+                toml::from_str(&text).map_err(|source| ConfigError::Parse {
+                    path: path.into(),
+                    source,
+                })?;
+            merge(&mut tree, layer);
+        }
+        for o in overrides {
+            let (key, raw) = o
+                .split_once('=')
+                .ok_or_else(|| ConfigError::OverrideSyntax(o.clone()))?;
+            let value = parse_value(raw);
+            set_path(&mut tree, key.trim(), value).map_err(|message| ConfigError::Override {
+                key: key.into(),
+                message,
+            })?;
+        }
+        let cfg: TrainConfig = tree
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Invalid(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Parses a resolved config written by a run (`config.toml`).
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let cfg: TrainConfig =
+            toml::from_str(text).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("the config serialises to TOML")
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.agent
+            .validate()
+            .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        let want = self.task.obs_dim() + fetch_env::GOAL_DIM;
+        if self.agent.input_dim != want {
+            return Err(ConfigError::Invalid(format!(
+                "agent.input_dim = {} but {} needs {want} (observation + goal)",
+                self.agent.input_dim, self.task
+            )));
+        }
+        if self.agent.action_dim != fetch_env::ACTION_DIM {
+            return Err(ConfigError::Invalid(format!(
+                "agent.action_dim must be {}",
+                fetch_env::ACTION_DIM
+            )));
+        }
+        if self.episodes_per_epoch == 0 || self.eval_episodes == 0 || self.checkpoint_every == 0 {
+            return Err(ConfigError::Invalid(
+                "episodes_per_epoch, eval_episodes and checkpoint_every must be positive".into(),
+            ));
+        }
+        if self.replay.capacity < fetch_env::MAX_EPISODE_STEPS {
+            return Err(ConfigError::Invalid(
+                "replay.capacity must hold at least one episode".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn parse_value(raw: &str) -> toml::Value {
+    let raw = raw.trim();
+    toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()))
+}
+
+fn merge(base: &mut toml::Value, layer: toml::Value) {
+    match (base, layer) {
+        (toml::Value::Table(b), toml::Value::Table(l)) => {
+            for (k, v) in l {
+                match b.get_mut(&k) {
+                    Some(existing) => merge(existing, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, l) => *b = l,
+    }
+}
+
+fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(), String> {
+    let mut node = tree;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let table = node
+            .as_table_mut()
+            .ok_or_else(|| format!("{} is not a section", parts[..i].join(".")))?;
+        if i + 1 == parts.len() {
+            if !table.contains_key(*part) {
+                return Err(format!(
+                    "no field {part:?} here (known: {})",
+                    table.keys().cloned().collect::<Vec<_>>().join(", ")
+                ));
+            }
+            table.insert(part.to_string(), value);
+            return Ok(());
+        }
+        node = table
+            .get_mut(*part)
+            .ok_or_else(|| format!("no section {part:?}"))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_carry_the_papers_values() {
+        let p = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Sac);
+        assert_eq!(p.agent.hidden, vec![256, 256]);
+        assert_eq!(
+            (p.agent.actor_lr, p.agent.gamma, p.agent.tau),
+            (1e-4, 0.98, 0.05)
+        );
+        assert_eq!(p.agent.input_dim, 28);
+        assert!(!p.agent.sac.autotune);
+        let b = TrainConfig::preset(Preset::Baselines, Task::Reach, Algo::Ddpg);
+        assert_eq!((b.agent.actor_lr, b.agent.input_dim), (1e-3, 13));
+        assert_eq!(b.replay.replay_k, 4);
+    }
+
+    #[test]
+    fn file_then_overrides_win() {
+        let dir = std::env::temp_dir().join(format!("fetchrl-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(
+            &file,
+            "epochs = 7\n[agent]\nactor_lr = 0.0005\n[agent.td3]\npolicy_delay = 3\n",
+        )
+        .unwrap();
+        let sets = vec![
+            "agent.actor_lr=2e-4".to_string(),
+            "seed=9".into(),
+            "reward_type=dense".into(),
+        ];
+        let c = TrainConfig::resolve(Preset::Paper, Task::Push, Algo::Td3, file.to_str(), &sets)
+            .unwrap();
+        assert_eq!(
+            (c.epochs, c.seed, c.agent.actor_lr, c.agent.td3.policy_delay),
+            (7, 9, 2e-4, 3)
+        );
+        assert_eq!(c.reward_type, RewardType::Dense);
+        assert_eq!(TrainConfig::from_toml(&c.to_toml()).unwrap(), c);
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn bad_configs_say_what_is_wrong() {
+        let r = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            TrainConfig::resolve(Preset::Paper, Task::Push, Algo::Ddpg, None, &sets)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(r(&["agent.gamma=1.5"]).contains("gamma"));
+        assert!(r(&["agent.learning_rate=1"]).contains("learning_rate"));
+        assert!(r(&["epochs"]).contains("section.field=value"));
+        assert!(r(&["agent.input_dim=10"]).contains("input_dim"));
+        assert!(
+            r(&["epochs=\"many\""]).contains("epochs")
+                || r(&["epochs=\"many\""]).contains("invalid")
+        );
+    }
+}

@@ -1,0 +1,125 @@
+//! The trainer end to end on the real Fetch envs: determinism, exact resume from a checkpoint,
+//! and refusal of bad input. (The learning test goes through the CLI in cli/tests.)
+
+use agents::Algo;
+use fetch_env::{Assets, Task};
+use learner::{checkpoint, Preset, TrainConfig, Trainer};
+
+fn assets() -> Assets {
+    Assets::locate().unwrap_or_else(|e| panic!("these tests need the Fetch assets: {e}"))
+}
+
+/// A tiny run: small nets and batches so each epoch takes well under a second.
+fn tiny(algo: Algo, seed: u64) -> TrainConfig {
+    let sets: Vec<String> = [
+        "episodes_per_epoch=3",
+        "updates_per_episode=4",
+        "eval_episodes=2",
+        "agent.batch_size=32",
+        "agent.hidden=[32, 32]",
+        "agent.target_update_every=2",
+        "agent.threads=2",
+        &format!("seed={seed}"),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    TrainConfig::resolve(Preset::Baselines, Task::Push, algo, None, &sets).unwrap()
+}
+
+fn strip_time(m: &learner::EpochMetrics) -> learner::EpochMetrics {
+    learner::EpochMetrics {
+        wall_s: 0.0,
+        ..m.clone()
+    }
+}
+
+#[test]
+fn same_seed_same_metrics() {
+    let assets = assets();
+    for algo in [Algo::Ddpg, Algo::Td3, Algo::Sac] {
+        let mut a = Trainer::new(tiny(algo, 5), &assets).unwrap();
+        let mut b = Trainer::new(tiny(algo, 5), &assets).unwrap();
+        for _ in 0..2 {
+            let (ma, mb) = (
+                a.run_epoch(|_, _| {}).unwrap(),
+                b.run_epoch(|_, _| {}).unwrap(),
+            );
+            assert_eq!(strip_time(&ma), strip_time(&mb), "{algo}");
+            assert!(
+                ma.critic_loss.is_finite() && ma.critic_loss > 0.0,
+                "{algo}: {ma:?}"
+            );
+        }
+        let mut c = Trainer::new(tiny(algo, 6), &assets).unwrap();
+        let mc = c.run_epoch(|_, _| {}).unwrap();
+        let mut a2 = Trainer::new(tiny(algo, 5), &assets).unwrap();
+        assert_ne!(
+            strip_time(&mc),
+            strip_time(&a2.run_epoch(|_, _| {}).unwrap()),
+            "{algo}: seeds must matter"
+        );
+    }
+}
+
+#[test]
+fn checkpoint_then_resume_continues_exactly() {
+    let assets = assets();
+    for algo in [Algo::Ddpg, Algo::Td3, Algo::Sac] {
+        let dir =
+            std::env::temp_dir().join(format!("fetchrl-resume-{algo}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut straight = Trainer::new(tiny(algo, 3), &assets).unwrap();
+        straight.run_epoch(|_, _| {}).unwrap();
+        checkpoint::save(&straight, &dir).unwrap();
+        let want = straight.run_epoch(|_, _| {}).unwrap();
+
+        let cfg = checkpoint::load_config(&dir).unwrap();
+        assert_eq!(cfg, tiny(algo, 3));
+        let mut resumed = Trainer::new(cfg, &assets).unwrap();
+        checkpoint::restore(&mut resumed, &dir).unwrap();
+        assert_eq!(resumed.counters().epoch, 1);
+        let got = resumed.run_epoch(|_, _| {}).unwrap();
+        assert_eq!(strip_time(&got), strip_time(&want), "{algo}");
+        let (a, b) = (resumed.agent().nets(), straight.agent().nets());
+        assert!(
+            a.actor == b.actor && a.actor_target == b.actor_target,
+            "{algo}: actor nets differ"
+        );
+        assert!(
+            a.critics == b.critics && a.critic_targets == b.critic_targets,
+            "{algo}: critics differ"
+        );
+        assert!(
+            a.actor_opt == b.actor_opt && a.critic_opts == b.critic_opts,
+            "{algo}: optimiser state differs"
+        );
+        assert!(
+            a.log_alpha == b.log_alpha && a.alpha_opt == b.alpha_opt,
+            "{algo}: temperature differs"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[test]
+fn corrupt_checkpoints_are_refused_with_the_path() {
+    let assets = assets();
+    let dir = std::env::temp_dir().join(format!("fetchrl-corrupt-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut t = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
+    t.run_epoch(|_, _| {}).unwrap();
+    checkpoint::save(&t, &dir).unwrap();
+    let state = checkpoint::dir_of(&dir).join("state.safetensors");
+    std::fs::write(&state, b"garbage").unwrap();
+    let mut fresh = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
+    let err = checkpoint::restore(&mut fresh, &dir)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("state.safetensors"), "{err}");
+    // Restoring into another algorithm's trainer fails on the tensors it lacks.
+    checkpoint::save(&t, &dir).unwrap();
+    let mut other = Trainer::new(tiny(Algo::Td3, 1), &assets).unwrap();
+    assert!(checkpoint::restore(&mut other, &dir).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}

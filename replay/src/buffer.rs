@@ -1,0 +1,325 @@
+//! The episode ring buffer and HER's 'future' relabelling (Andrychowicz et al. 2017; baselines'
+//! `make_sample_her_transitions`).
+
+use fetch_env::GoalReward;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::episode::{Episode, EpisodeError, EpisodeShape};
+use crate::normalizer::Normalizer;
+
+/// Replay and normalisation settings; defaults are baselines' HER.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReplayConfig {
+    /// Capacity in transitions (whole episodes are kept). 1e6.
+    pub capacity: usize,
+    /// Relabelled goals per real one: a sampled transition gets a future goal with probability
+    /// 1 − 1/(1 + replay_k) = 0.8. 4.
+    pub replay_k: usize,
+    /// Observations and goals are clipped to ±obs_clip before normalising. 200.
+    pub obs_clip: f32,
+    /// Normaliser std floor. 0.01.
+    pub norm_eps: f64,
+    /// Normalised values are clipped to ±norm_clip. 5.
+    pub norm_clip: f32,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        ReplayConfig {
+            capacity: 1_000_000,
+            replay_k: 4,
+            obs_clip: 200.0,
+            norm_eps: 0.01,
+            norm_clip: 5.0,
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// Probability that a sampled transition's goal is replaced by a future achieved goal.
+    pub fn future_p(&self) -> f64 {
+        1.0 - 1.0 / (1.0 + self.replay_k as f64)
+    }
+}
+
+/// Draws (t, goal step) for one HER sample from an episode of `steps` steps: t ~ U{0..T−1}; with
+/// probability `future_p` the goal is the achieved goal at future_t = t + 1 + ⌊U·(T − t)⌋ ∈ [t+1, T]
+/// (an index into the T+1 achieved goals), else `None` (keep the episode's goal).
+#[inline]
+pub fn her_indices(rng: &mut impl Rng, steps: usize, future_p: f64) -> (usize, Option<usize>) {
+    let t = rng.gen_range(0..steps);
+    let relabel = rng.gen::<f64>() < future_p;
+    let offset = (rng.gen::<f64>() * (steps - t) as f64) as usize;
+    (t, relabel.then_some(t + 1 + offset))
+}
+
+/// A sampled batch before normalisation, `rows` rows (buffers sized once, reused).
+#[derive(Debug, Clone, Default)]
+pub struct RawBatch {
+    pub rows: usize,
+    pub obs: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub goal: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    /// Achieved goal after the action (what the reward is computed from).
+    pub achieved_next: Vec<f32>,
+}
+
+impl RawBatch {
+    pub fn new(rows: usize, shape: &EpisodeShape) -> Self {
+        RawBatch {
+            rows,
+            obs: vec![0.0; rows * shape.obs_dim],
+            next_obs: vec![0.0; rows * shape.obs_dim],
+            goal: vec![0.0; rows * shape.goal_dim],
+            actions: vec![0.0; rows * shape.action_dim],
+            rewards: vec![0.0; rows],
+            achieved_next: vec![0.0; rows * shape.goal_dim],
+        }
+    }
+}
+
+/// Episodes in a ring: once full, the oldest episode is overwritten.
+#[derive(Debug, Clone)]
+pub struct ReplayBuffer {
+    shape: EpisodeShape,
+    /// Episode slots; `capacity / T`.
+    slots: usize,
+    obs: Vec<f32>,
+    achieved: Vec<f32>,
+    desired: Vec<f32>,
+    actions: Vec<f32>,
+    /// Episodes stored since creation (the next slot is `stored % slots`).
+    stored: u64,
+}
+
+impl ReplayBuffer {
+    /// Memory is reserved as episodes arrive, up to `capacity` transitions.
+    pub fn new(shape: EpisodeShape, capacity: usize) -> Self {
+        let slots = (capacity / shape.steps).max(1);
+        ReplayBuffer {
+            shape,
+            slots,
+            obs: Vec::new(),
+            achieved: Vec::new(),
+            desired: Vec::new(),
+            actions: Vec::new(),
+            stored: 0,
+        }
+    }
+
+    pub fn shape(&self) -> &EpisodeShape {
+        &self.shape
+    }
+    /// Episodes currently held.
+    pub fn episodes(&self) -> usize {
+        (self.stored as usize).min(self.slots)
+    }
+    /// Transitions currently held.
+    pub fn transitions(&self) -> usize {
+        self.episodes() * self.shape.steps
+    }
+    /// Episodes stored since creation.
+    pub fn stored(&self) -> u64 {
+        self.stored
+    }
+
+    /// Validates and stores an episode; a bad one is refused and nothing is changed.
+    pub fn store(&mut self, ep: &Episode) -> Result<(), EpisodeError> {
+        ep.validate(&self.shape)?;
+        let slot = (self.stored % self.slots as u64) as usize;
+        let s = self.shape;
+        let t = s.steps;
+        let put = |buf: &mut Vec<f32>, src: &[f32], per: usize| {
+            let start = slot * per;
+            if buf.len() < start + per {
+                buf.resize(start + per, 0.0);
+            }
+            buf[start..start + per].copy_from_slice(src);
+        };
+        put(&mut self.obs, &ep.obs, (t + 1) * s.obs_dim);
+        put(&mut self.achieved, &ep.achieved, (t + 1) * s.goal_dim);
+        put(&mut self.desired, &ep.desired, t * s.goal_dim);
+        put(&mut self.actions, &ep.actions, t * s.action_dim);
+        self.stored += 1;
+        Ok(())
+    }
+
+    /// Samples `out.rows` transitions uniformly over stored episodes and steps, relabels goals with
+    /// HER 'future' and recomputes rewards with `reward` (batched). Allocates nothing.
+    ///
+    /// # Panics
+    /// When the buffer is empty.
+    pub fn sample(
+        &self,
+        rng: &mut impl Rng,
+        future_p: f64,
+        reward: &GoalReward,
+        out: &mut RawBatch,
+    ) {
+        assert!(self.episodes() > 0, "sampling from an empty replay buffer");
+        let n = self.episodes();
+        for i in 0..out.rows {
+            let e = rng.gen_range(0..n);
+            let (t, future) = her_indices(rng, self.shape.steps, future_p);
+            self.write_row(e, t, future, i, out);
+        }
+        reward.compute_reward(&out.achieved_next, &out.goal, &mut out.rewards);
+    }
+
+    fn write_row(&self, e: usize, t: usize, future: Option<usize>, i: usize, out: &mut RawBatch) {
+        let s = self.shape;
+        let steps = s.steps;
+        let (od, gd, ad) = (s.obs_dim, s.goal_dim, s.action_dim);
+        let obs = &self.obs[e * (steps + 1) * od..(e + 1) * (steps + 1) * od];
+        let ag = &self.achieved[e * (steps + 1) * gd..(e + 1) * (steps + 1) * gd];
+        out.obs[i * od..(i + 1) * od].copy_from_slice(&obs[t * od..(t + 1) * od]);
+        out.next_obs[i * od..(i + 1) * od].copy_from_slice(&obs[(t + 1) * od..(t + 2) * od]);
+        out.achieved_next[i * gd..(i + 1) * gd].copy_from_slice(&ag[(t + 1) * gd..(t + 2) * gd]);
+        out.actions[i * ad..(i + 1) * ad]
+            .copy_from_slice(&self.actions[(e * steps + t) * ad..(e * steps + t + 1) * ad]);
+        let goal = match future {
+            Some(f) => &ag[f * gd..(f + 1) * gd],
+            None => &self.desired[(e * steps + t) * gd..(e * steps + t + 1) * gd],
+        };
+        out.goal[i * gd..(i + 1) * gd].copy_from_slice(goal);
+    }
+
+    /// Raw storage for checkpoints: (obs, achieved, desired, actions) of the held slots, and the
+    /// stored counter.
+    pub fn raw(&self) -> (&[f32], &[f32], &[f32], &[f32], u64) {
+        (
+            &self.obs,
+            &self.achieved,
+            &self.desired,
+            &self.actions,
+            self.stored,
+        )
+    }
+
+    /// Restores what `raw` returned.
+    pub fn restore(
+        &mut self,
+        obs: Vec<f32>,
+        achieved: Vec<f32>,
+        desired: Vec<f32>,
+        actions: Vec<f32>,
+        stored: u64,
+    ) {
+        self.obs = obs;
+        self.achieved = achieved;
+        self.desired = desired;
+        self.actions = actions;
+        self.stored = stored;
+    }
+}
+
+/// The observation and goal normalisers with the clipping that precedes them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalizers {
+    pub obs: Normalizer,
+    pub goal: Normalizer,
+    pub obs_clip: f32,
+}
+
+impl Normalizers {
+    pub fn new(shape: &EpisodeShape, cfg: &ReplayConfig) -> Self {
+        Normalizers {
+            obs: Normalizer::new(shape.obs_dim, cfg.norm_eps, cfg.norm_clip),
+            goal: Normalizer::new(shape.goal_dim, cfg.norm_eps, cfg.norm_clip),
+            obs_clip: cfg.obs_clip,
+        }
+    }
+
+    /// Network input width: observation ++ goal.
+    pub fn input_dim(&self) -> usize {
+        self.obs.size() + self.goal.size()
+    }
+
+    /// Updates both normalisers from T HER-resampled transitions of a new episode (baselines'
+    /// `_update_normalizer`), then recomputes their statistics. `scratch` is reused.
+    pub fn update_from_episode(
+        &mut self,
+        ep: &Episode,
+        shape: &EpisodeShape,
+        rng: &mut impl Rng,
+        future_p: f64,
+        scratch: &mut RawBatch,
+    ) {
+        let steps = shape.steps;
+        let (od, gd) = (shape.obs_dim, shape.goal_dim);
+        for i in 0..steps.min(scratch.rows) {
+            let (t, future) = her_indices(rng, steps, future_p);
+            scratch.obs[i * od..(i + 1) * od].copy_from_slice(&ep.obs[t * od..(t + 1) * od]);
+            let goal = match future {
+                Some(f) => &ep.achieved[f * gd..(f + 1) * gd],
+                None => &ep.desired[t * gd..(t + 1) * gd],
+            };
+            scratch.goal[i * gd..(i + 1) * gd].copy_from_slice(goal);
+        }
+        let n = steps.min(scratch.rows);
+        let c = self.obs_clip;
+        for x in scratch.obs[..n * od]
+            .iter_mut()
+            .chain(scratch.goal[..n * gd].iter_mut())
+        {
+            *x = x.clamp(-c, c);
+        }
+        self.obs.update(&scratch.obs[..n * od]);
+        self.goal.update(&scratch.goal[..n * gd]);
+        self.obs.recompute();
+        self.goal.recompute();
+    }
+
+    /// Writes the network input `[norm(clip(obs)), norm(clip(goal))]` for one row.
+    #[inline]
+    pub fn input(&self, obs: &[f32], goal: &[f32], out: &mut [f32]) {
+        let (o_out, g_out) = out.split_at_mut(self.obs.size());
+        self.obs.normalize_clipped(obs, self.obs_clip, o_out);
+        self.goal.normalize_clipped(goal, self.obs_clip, g_out);
+    }
+
+    /// Normalises a raw batch into network inputs: `obs`/`next_obs` rows are `input_dim` wide
+    /// (the same relabelled goal on both), actions and rewards copied.
+    pub fn batch(&self, raw: &RawBatch, out: &mut TrainBatch) {
+        let (od, gd, w) = (self.obs.size(), self.goal.size(), self.input_dim());
+        for i in 0..raw.rows {
+            let g = &raw.goal[i * gd..(i + 1) * gd];
+            self.input(
+                &raw.obs[i * od..(i + 1) * od],
+                g,
+                &mut out.obs[i * w..(i + 1) * w],
+            );
+            self.input(
+                &raw.next_obs[i * od..(i + 1) * od],
+                g,
+                &mut out.next_obs[i * w..(i + 1) * w],
+            );
+        }
+        out.actions.copy_from_slice(&raw.actions);
+        out.rewards.copy_from_slice(&raw.rewards);
+    }
+}
+
+/// A normalised training batch, ready for an agent update.
+#[derive(Debug, Clone, Default)]
+pub struct TrainBatch {
+    pub obs: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+}
+
+impl TrainBatch {
+    pub fn new(rows: usize, input_dim: usize, action_dim: usize) -> Self {
+        TrainBatch {
+            obs: vec![0.0; rows * input_dim],
+            next_obs: vec![0.0; rows * input_dim],
+            actions: vec![0.0; rows * action_dim],
+            rewards: vec![0.0; rows],
+        }
+    }
+}

@@ -1,0 +1,11 @@
+//! Replay for goal-conditioned off-policy learning: whole episodes in a ring buffer, hindsight
+//! relabelling with the 'future' strategy, rewards recomputed in batches, and the running
+//! observation/goal normaliser — all allocation-free per batch after warm-up.
+
+mod buffer;
+mod episode;
+mod normalizer;
+
+pub use buffer::{her_indices, Normalizers, RawBatch, ReplayBuffer, ReplayConfig, TrainBatch};
+pub use episode::{Episode, EpisodeError, EpisodeShape};
+pub use normalizer::Normalizer;
