@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Learning curves for results/: every algorithm on Reach and Push with both presets.
+# Usage: scripts/curves.sh [REACH_EPOCHS] [PUSH_EPOCHS]   (a benchmark, not a test: it takes long)
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+cd "$here"
+reach_epochs=${1:-5}
+push_epochs=${2:-30}
+bin=target/release/fetchrl
+commit=$(git rev-parse --short HEAD)
+run() {
+  local task=$1 algo=$2 preset=$3 epochs=$4
+  local out="results/$task-$algo-$preset"
+  mkdir -p "$out"
+  local cmd="fetchrl train --task $task --algo $algo --preset $preset --epochs $epochs --seed 0 --out $out --quiet"
+  echo "$cmd  # commit $commit" > "$out/COMMAND"
+  $bin train --task "$task" --algo "$algo" --preset "$preset" --epochs "$epochs" --seed 0 --out "$out" --quiet \
+    2> "$out/train.log"
+  rm -rf "$out/checkpoint"
+  echo "$out: $(tail -n 1 "$out/metrics.jsonl")"
+}
+for preset in baselines paper; do
+  for algo in ddpg td3 sac; do run reach "$algo" "$preset" "$reach_epochs"; done
+done
+for preset in baselines paper; do
+  for algo in ddpg td3 sac; do run push "$algo" "$preset" "$push_epochs"; done
+done

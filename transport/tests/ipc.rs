@@ -1,0 +1,110 @@
+//! The iceoryx2 transport inside one process: no episode lost when the learner's queue is full,
+//! last-value weights for late subscribers, and two runs kept apart.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use transport::{Ipc, IpcConfig};
+
+fn cfg(run_id: u64) -> IpcConfig {
+    IpcConfig {
+        run_id,
+        max_actors: 4,
+        episode_queue: 4,
+        episode_bytes: 64,
+        weights_bytes: 1024,
+    }
+}
+
+fn unique_run() -> u64 {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    t ^ (std::process::id() as u64) << 32
+}
+
+#[test]
+fn a_full_queue_throttles_the_sender_and_loses_nothing() {
+    let run = unique_run();
+    let learner = Ipc::open("test-learner", cfg(run)).unwrap();
+    let rx = learner.episode_receiver().unwrap();
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let sender = std::thread::spawn({
+        let shutdown = shutdown.clone();
+        move || {
+            let actor = Ipc::open("test-actor", cfg(run)).unwrap();
+            let tx = actor.episode_sender(shutdown).unwrap();
+            for i in 0u32..40 {
+                tx.send(&i.to_le_bytes()).unwrap();
+            }
+            tx.throttled_ms()
+        }
+    });
+    // Let the queue (4 slots) fill and the sender wait before draining.
+    std::thread::sleep(Duration::from_millis(300));
+    let mut got = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while got.len() < 40 && std::time::Instant::now() < deadline {
+        if !rx
+            .receive(|b| got.push(u32::from_le_bytes(b.try_into().unwrap())))
+            .unwrap()
+        {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let throttled = sender.join().unwrap();
+    assert_eq!(got, (0..40).collect::<Vec<_>>(), "every record, in order");
+    assert!(
+        throttled > 0,
+        "the sender must have waited on the full queue"
+    );
+}
+
+#[test]
+fn late_weight_subscribers_get_the_current_value_at_once() {
+    let run = unique_run() ^ 1;
+    let learner = Ipc::open("test-learner2", cfg(run)).unwrap();
+    let publisher = learner.weights_publisher().unwrap();
+    for v in 1u64..=3 {
+        publisher.publish(&v.to_le_bytes()).unwrap();
+    }
+    let actor = Ipc::open("test-actor2", cfg(run)).unwrap();
+    let sub = actor.weights_subscriber().unwrap();
+    let mut latest = None;
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while latest.is_none() && std::time::Instant::now() < deadline {
+        publisher.update_connections().unwrap();
+        sub.receive_latest(|b| latest = Some(u64::from_le_bytes(b.try_into().unwrap())))
+            .unwrap();
+    }
+    assert_eq!(latest, Some(3));
+    publisher.publish(&4u64.to_le_bytes()).unwrap();
+    publisher.publish(&5u64.to_le_bytes()).unwrap();
+    let mut next = None;
+    sub.receive_latest(|b| next = Some(u64::from_le_bytes(b.try_into().unwrap())))
+        .unwrap();
+    assert_eq!(next, Some(5), "only the newest matters");
+}
+
+#[test]
+fn two_runs_on_one_host_stay_apart() {
+    let (a, b) = (unique_run() ^ 2, unique_run() ^ 3);
+    let la = Ipc::open("run-a", cfg(a)).unwrap();
+    let lb = Ipc::open("run-b", cfg(b)).unwrap();
+    let (ra, rb) = (
+        la.episode_receiver().unwrap(),
+        lb.episode_receiver().unwrap(),
+    );
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let ta = la.episode_sender(shutdown.clone()).unwrap();
+    ta.send(b"for-a").unwrap();
+    let mut seen_a = Vec::new();
+    ra.receive(|x| seen_a.extend_from_slice(x)).unwrap();
+    assert_eq!(seen_a, b"for-a");
+    assert!(
+        !rb.receive(|_| {}).unwrap(),
+        "run b must see nothing of run a"
+    );
+}
