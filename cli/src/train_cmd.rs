@@ -66,7 +66,8 @@ pub fn train(args: TrainArgs) -> Result<()> {
                 cfg.epochs = e;
             }
             let mut t = Trainer::new(cfg, &assets)?;
-            checkpoint::restore(&mut t, run)?;
+            checkpoint::restore(t.core_mut(), run)?;
+            t.sync_policy();
             eprintln!("resuming {} at epoch {}", run.display(), t.counters().epoch);
             (t, run.clone())
         }
@@ -150,7 +151,7 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         }
         bar.inc(1);
         if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs {
-            checkpoint::save(trainer, run)?;
+            checkpoint::save(trainer.core(), run)?;
         }
     }
     bar.finish_and_clear();
@@ -167,7 +168,8 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let assets = Assets::locate()?;
     let cfg = checkpoint::load_config(&args.checkpoint)?;
     let mut trainer = Trainer::new(cfg, &assets)?;
-    checkpoint::restore(&mut trainer, &args.checkpoint)?;
+    checkpoint::restore(trainer.core_mut(), &args.checkpoint)?;
+    trainer.sync_policy();
     // Test seeds of an epoch past the run's own, so these episodes are new to it.
     let r = trainer.evaluate(usize::MAX >> 24, args.episodes);
     println!(

@@ -14,7 +14,7 @@ use rand_pcg::Pcg64;
 use safetensors::SafeTensors;
 use serde::{Deserialize, Serialize};
 
-use crate::trainer::{Counters, Trainer};
+use crate::core::{Counters, LearnerCore};
 use crate::{Error, TrainConfig};
 
 /// Bumped when the layout changes; older checkpoints are refused with a clear message.
@@ -62,7 +62,7 @@ fn adam_tensors(name: &str, opt: &Adam) -> [Tensor; 2] {
 }
 
 /// Writes the trainer's full state under `run/checkpoint`.
-pub fn save(trainer: &Trainer, run: &Path) -> Result<(), Error> {
+pub fn save(trainer: &LearnerCore, run: &Path) -> Result<(), Error> {
     let nets = trainer.agent.nets();
     let mut t: Vec<Tensor> = mlp_tensors(&nets.actor, nets.actor.params(), "actor.");
     if let Some(at) = &nets.actor_target {
@@ -190,8 +190,9 @@ pub fn load_config(run: &Path) -> Result<TrainConfig, Error> {
     TrainConfig::from_toml(&text).map_err(|e| bad(&path, e.to_string()))
 }
 
-/// Restores a trainer built from the checkpoint's config (`cfg` may extend `epochs`).
-pub fn restore(trainer: &mut Trainer, run: &Path) -> Result<(), Error> {
+/// Restores a learner core built from the checkpoint's config (`cfg` may extend `epochs`). A
+/// single-process trainer must `sync_policy` afterwards.
+pub fn restore(trainer: &mut LearnerCore, run: &Path) -> Result<(), Error> {
     let dir = dir_of(run);
     let state_path = dir.join("state.json");
     let state: State =
@@ -279,8 +280,5 @@ pub fn restore(trainer: &mut Trainer, run: &Path) -> Result<(), Error> {
     trainer.agent.set_rng(state.agent_rng);
     trainer.rng = state.trainer_rng;
     trainer.counters = state.counters;
-    trainer
-        .policy
-        .set_weights(trainer.agent.nets().actor.params());
     Ok(())
 }

@@ -4,10 +4,13 @@
 
 pub mod checkpoint;
 pub mod config;
+mod core;
 mod trainer;
 
+pub use crate::core::{shape_of, Counters, EpochLosses, LearnerCore};
+pub use actor::{eval_seed, run_episode};
 pub use config::{Preset, TrainConfig};
-pub use trainer::{eval_seed, run_episode, Counters, EpochMetrics, EvalResult, Trainer};
+pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer};
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

@@ -71,13 +71,14 @@ fn checkpoint_then_resume_continues_exactly() {
         std::fs::create_dir_all(&dir).unwrap();
         let mut straight = Trainer::new(tiny(algo, 3), &assets).unwrap();
         straight.run_epoch(|_, _| {}).unwrap();
-        checkpoint::save(&straight, &dir).unwrap();
+        checkpoint::save(straight.core(), &dir).unwrap();
         let want = straight.run_epoch(|_, _| {}).unwrap();
 
         let cfg = checkpoint::load_config(&dir).unwrap();
         assert_eq!(cfg, tiny(algo, 3));
         let mut resumed = Trainer::new(cfg, &assets).unwrap();
-        checkpoint::restore(&mut resumed, &dir).unwrap();
+        checkpoint::restore(resumed.core_mut(), &dir).unwrap();
+        resumed.sync_policy();
         assert_eq!(resumed.counters().epoch, 1);
         let got = resumed.run_epoch(|_, _| {}).unwrap();
         assert_eq!(strip_time(&got), strip_time(&want), "{algo}");
@@ -109,17 +110,17 @@ fn corrupt_checkpoints_are_refused_with_the_path() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut t = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
     t.run_epoch(|_, _| {}).unwrap();
-    checkpoint::save(&t, &dir).unwrap();
+    checkpoint::save(t.core(), &dir).unwrap();
     let state = checkpoint::dir_of(&dir).join("state.safetensors");
     std::fs::write(&state, b"garbage").unwrap();
     let mut fresh = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
-    let err = checkpoint::restore(&mut fresh, &dir)
+    let err = checkpoint::restore(fresh.core_mut(), &dir)
         .unwrap_err()
         .to_string();
     assert!(err.contains("state.safetensors"), "{err}");
     // Restoring into another algorithm's trainer fails on the tensors it lacks.
-    checkpoint::save(&t, &dir).unwrap();
+    checkpoint::save(t.core(), &dir).unwrap();
     let mut other = Trainer::new(tiny(Algo::Td3, 1), &assets).unwrap();
-    assert!(checkpoint::restore(&mut other, &dir).is_err());
+    assert!(checkpoint::restore(other.core_mut(), &dir).is_err());
     std::fs::remove_dir_all(&dir).ok();
 }

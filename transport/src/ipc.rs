@@ -37,6 +37,9 @@ fn ipc<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportErr
     }
 }
 
+/// Epoch-end weight records a subscriber keeps queued.
+const EPOCH_QUEUE: usize = 8;
+
 /// Sizes shared by every process of a run (they must agree for services to open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct IpcConfig {
@@ -102,14 +105,19 @@ impl Ipc {
             .map_err(ipc("episodes service"))
     }
 
-    fn latest_service(&self, what: &str, subscribers: usize) -> Result<PubSub, TransportError> {
+    fn latest_service(
+        &self,
+        what: &str,
+        subscribers: usize,
+        buffer: usize,
+    ) -> Result<PubSub, TransportError> {
         self.node
             .service_builder(&self.name(what)?)
             .publish_subscribe::<[u8]>()
             .max_publishers(2)
             .max_subscribers(subscribers)
             .history_size(1)
-            .subscriber_max_buffer_size(1)
+            .subscriber_max_buffer_size(buffer)
             .subscriber_max_borrowed_samples(1)
             .enable_safe_overflow(true)
             .max_nodes(self.cfg.max_actors + 8)
@@ -142,12 +150,23 @@ impl Ipc {
     }
     pub fn weights_publisher(&self) -> Result<Latest, TransportError> {
         Latest::publisher(
-            &self.latest_service("weights", self.cfg.max_actors + 4)?,
+            &self.latest_service("weights", self.cfg.max_actors + 4, 1)?,
             self.cfg.weights_bytes,
         )
     }
     pub fn weights_subscriber(&self) -> Result<Receiver, TransportError> {
-        Receiver::new(&self.latest_service("weights", self.cfg.max_actors + 4)?)
+        Receiver::new(&self.latest_service("weights", self.cfg.max_actors + 4, 1)?)
+    }
+    /// Epoch-end weights for the evaluator: the last 8 are kept, so a busy evaluator misses none
+    /// of them while per-cycle weights keep flowing on the other service.
+    pub fn epoch_weights_publisher(&self) -> Result<Latest, TransportError> {
+        Latest::publisher(
+            &self.latest_service("epoch-weights", 4, EPOCH_QUEUE)?,
+            self.cfg.weights_bytes,
+        )
+    }
+    pub fn epoch_weights_subscriber(&self) -> Result<Receiver, TransportError> {
+        Receiver::new(&self.latest_service("epoch-weights", 4, EPOCH_QUEUE)?)
     }
     pub fn eval_sender(&self, shutdown: Arc<AtomicBool>) -> Result<Sender, TransportError> {
         Sender::new(&self.evals_service()?, 256, shutdown)
@@ -156,10 +175,10 @@ impl Ipc {
         Receiver::new(&self.evals_service()?)
     }
     pub fn status_publisher(&self) -> Result<Latest, TransportError> {
-        Latest::publisher(&self.latest_service("status", 8)?, 256)
+        Latest::publisher(&self.latest_service("status", 8, 1)?, 256)
     }
     pub fn status_subscriber(&self) -> Result<Receiver, TransportError> {
-        Receiver::new(&self.latest_service("status", 8)?)
+        Receiver::new(&self.latest_service("status", 8, 1)?)
     }
 }
 

@@ -1,0 +1,169 @@
+//! The actor process: K environments, the latest weights, episodes streamed to the learner.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use agents::ActMode;
+use fetch_env::{Assets, FetchEnv, RewardType, Task, MAX_EPISODE_STEPS};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use replay::{EpisodeShape, Normalizers, ReplayConfig};
+use transport::wire::{EpisodeRecord, WeightsRecord};
+use transport::{Ipc, IpcConfig, TransportError};
+
+use crate::rollout::run_episode;
+use crate::weights::{apply, policy_from};
+
+/// What an actor needs to know about its run.
+#[derive(Debug, Clone)]
+pub struct ActorOptions {
+    pub ipc: IpcConfig,
+    pub actor_id: u32,
+    pub task: Task,
+    pub reward_type: RewardType,
+    /// Per-actor seed = run seed + actor index.
+    pub seed: u64,
+    pub envs: usize,
+    pub noise_eps: f64,
+    pub random_eps: f64,
+    pub replay: ReplayConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Env(#[from] fetch_env::EnvError),
+    #[error("weights from the learner are unusable: {0}")]
+    Weights(String),
+}
+
+/// What an actor did, reported when it exits.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ActorReport {
+    pub episodes: u64,
+    pub weight_updates: u64,
+    pub throttled_ms: u64,
+    /// True when the learner said the run is over (as opposed to a termination signal).
+    pub run_finished: bool,
+}
+
+/// Runs until `shutdown` is set or the learner's weights say stop.
+pub fn run(
+    opts: &ActorOptions,
+    assets: &Assets,
+    shutdown: Arc<AtomicBool>,
+) -> Result<ActorReport, ActorError> {
+    let shape = EpisodeShape {
+        steps: MAX_EPISODE_STEPS,
+        obs_dim: opts.task.obs_dim(),
+        goal_dim: fetch_env::GOAL_DIM,
+        action_dim: fetch_env::ACTION_DIM,
+    };
+    let mut envs: Vec<FetchEnv> = (0..opts.envs.max(1))
+        .map(|_| FetchEnv::with_reward(opts.task, assets, opts.reward_type))
+        .collect::<Result<_, _>>()?;
+    let ipc = Ipc::open(&format!("actor-{}", opts.actor_id), opts.ipc)?;
+    let weights_rx = ipc.weights_subscriber()?;
+    let episodes_tx = ipc.episode_sender(shutdown.clone())?;
+
+    // The first weights, however long the learner takes to start.
+    let mut record = WeightsRecord::default();
+    let mut have = false;
+    while !have {
+        if shutdown.load(Ordering::Relaxed) {
+            return Ok(ActorReport::default());
+        }
+        let mut err = None;
+        weights_rx.receive_latest(|b| match record.decode_into(b) {
+            Ok(()) => have = true,
+            Err(e) => err = Some(e.to_string()),
+        })?;
+        if let Some(e) = err {
+            return Err(ActorError::Weights(e));
+        }
+        if !have {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    let mut policy =
+        policy_from(&record, opts.noise_eps, opts.random_eps).map_err(ActorError::Weights)?;
+    let mut norm = Normalizers::new(&shape, &opts.replay);
+    apply(&record, &mut policy, &mut norm).map_err(ActorError::Weights)?;
+    let mut version = record.version;
+    let mut report = ActorReport {
+        weight_updates: 1,
+        ..Default::default()
+    };
+    if record.stop {
+        report.run_finished = true;
+        return Ok(report);
+    }
+
+    let mut rng = Pcg64::seed_from_u64(opts.seed);
+    let mut input = vec![0.0f32; norm.input_dim()];
+    let mut out = EpisodeRecord {
+        run_id: opts.ipc.run_id,
+        actor_id: opts.actor_id,
+        ..Default::default()
+    };
+    out.episode = replay::Episode::with_shape(shape);
+    let mut bytes = Vec::with_capacity(transport::wire::episode_len(&shape));
+    let started = Instant::now();
+    'run: loop {
+        for env in envs.iter_mut() {
+            if shutdown.load(Ordering::Relaxed) {
+                break 'run;
+            }
+            let seed = rng.gen::<u64>() >> 1;
+            run_episode(
+                env,
+                &mut policy,
+                &norm,
+                &mut input,
+                &mut rng,
+                seed,
+                ActMode::Explore,
+                &mut out.episode,
+            );
+            out.seed = seed;
+            out.weight_version = version;
+            out.sequence = report.episodes;
+            out.encode(opts.task, &shape, &mut bytes);
+            match episodes_tx.send(&bytes) {
+                Ok(()) => report.episodes += 1,
+                Err(TransportError::Shutdown) => break 'run,
+                Err(e) => return Err(e.into()),
+            }
+            // New weights are picked up between episodes.
+            let mut stop = false;
+            let mut bad = None;
+            weights_rx.receive_latest(|b| match record.decode_into(b) {
+                Ok(()) if record.version > version => {
+                    stop = record.stop;
+                    match apply(&record, &mut policy, &mut norm) {
+                        Ok(()) => {
+                            version = record.version;
+                            report.weight_updates += 1;
+                        }
+                        Err(e) => bad = Some(e),
+                    }
+                }
+                Ok(()) => stop = record.stop,
+                Err(e) => bad = Some(e.to_string()),
+            })?;
+            if let Some(e) = bad {
+                return Err(ActorError::Weights(e));
+            }
+            if stop {
+                report.run_finished = true;
+                break 'run;
+            }
+        }
+    }
+    report.throttled_ms = episodes_tx.throttled_ms();
+    let _ = started;
+    Ok(report)
+}

@@ -1,0 +1,59 @@
+//! Running episodes with a policy: the one loop shared by actors, the evaluator and the
+//! single-process trainer.
+
+use agents::{ActMode, Policy};
+use fetch_env::{FetchEnv, GoalEnv, MAX_EPISODE_STEPS};
+use rand_pcg::Pcg64;
+use replay::{Episode, Normalizers};
+
+/// Runs one episode of `env` with `policy` from `seed`, recording it into `episode`; returns the
+/// final achieved-to-desired distance. Allocates nothing once `episode` has grown to size.
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    input: &mut [f32],
+    rng: &mut Pcg64,
+    seed: u64,
+    mode: ActMode,
+    episode: &mut Episode,
+) -> f64 {
+    episode.clear();
+    let mut obs = env.reset(Some(seed));
+    let goal = obs.desired_goal.map(|x| x as f32);
+    let mut o32 = [0.0f32; fetch_env::MAX_OBS_DIM];
+    let dim = obs.obs_dim;
+    let mut action = [0.0f32; fetch_env::ACTION_DIM];
+    for _ in 0..MAX_EPISODE_STEPS {
+        for (d, &s) in o32.iter_mut().zip(obs.observation()) {
+            *d = s as f32;
+        }
+        episode.obs.extend_from_slice(&o32[..dim]);
+        episode
+            .achieved
+            .extend(obs.achieved_goal.iter().map(|&x| x as f32));
+        episode.desired.extend_from_slice(&goal);
+        norm.input(&o32[..dim], &goal, input);
+        policy.act(input, mode, rng, &mut action);
+        let step = env.step_f32(action);
+        episode.actions.extend_from_slice(&action);
+        episode
+            .success
+            .push(if step.is_success { 1.0 } else { 0.0 });
+        obs = step.obs;
+    }
+    episode
+        .obs
+        .extend(obs.observation().iter().map(|&x| x as f32));
+    episode
+        .achieved
+        .extend(obs.achieved_goal.iter().map(|&x| x as f32));
+    fetch_env::final_distance(&obs)
+}
+
+/// Seeds of test episodes live in the upper half of u64, training seeds in the lower half, so the
+/// evaluator never tests on a training episode.
+pub fn eval_seed(epoch: usize, index: usize) -> u64 {
+    (1u64 << 63) | ((epoch as u64) << 20) | index as u64
+}
