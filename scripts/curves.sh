@@ -6,15 +6,18 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 reach_epochs=${1:-5}
 push_epochs=${2:-30}
-bin=target/release/fetchrl
+bin=${FETCHRL_BIN:-target/release/fetchrl}
 commit=$(git rev-parse --short HEAD)
 run() {
   local task=$1 algo=$2 preset=$3 epochs=$4
   local out="results/$task-$algo-$preset"
+  if [ -f "$out/metrics.jsonl" ] && [ "$(wc -l < "$out/metrics.jsonl")" -ge "$epochs" ]; then
+    echo "$out: done already"; return
+  fi
   mkdir -p "$out"
-  local cmd="fetchrl train --task $task --algo $algo --preset $preset --epochs $epochs --seed 0 --out $out --quiet"
+  local cmd="fetchrl train --single-process --task $task --algo $algo --preset $preset --epochs $epochs --seed 0 --out $out --quiet"
   echo "$cmd  # commit $commit" > "$out/COMMAND"
-  $bin train --task "$task" --algo "$algo" --preset "$preset" --epochs "$epochs" --seed 0 --out "$out" --quiet \
+  $bin train --single-process --task "$task" --algo "$algo" --preset "$preset" --epochs "$epochs" --seed 0 --out "$out" --quiet \
     2> "$out/train.log"
   rm -rf "$out/checkpoint"
   echo "$out: $(tail -n 1 "$out/metrics.jsonl")"

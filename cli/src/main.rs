@@ -8,6 +8,8 @@ use clap::{Parser, Subcommand};
 mod bench_cmd;
 mod dev_cmd;
 mod env_cmd;
+mod launch;
+mod roles_cmd;
 mod train_cmd;
 
 #[derive(Parser)]
@@ -30,6 +32,12 @@ enum Command {
     },
     /// Train a policy (single process: env, replay and updates in this process).
     Train(train_cmd::TrainArgs),
+    /// The learner process of a distributed run (started by `train`, or by hand / compose).
+    Learner(roles_cmd::LearnerArgs),
+    /// An actor process of a distributed run.
+    Actor(roles_cmd::ActorArgs),
+    /// The evaluator process of a distributed run.
+    Evaluator(roles_cmd::EvaluatorArgs),
     /// Deterministic success rate of a checkpointed policy.
     Eval(train_cmd::EvalArgs),
     /// Benchmarks of the learning engine.
@@ -55,6 +63,9 @@ fn main() -> ExitCode {
         Command::Bench { command } => bench_cmd::run(command),
         Command::Train(args) => train_cmd::train(args),
         Command::Eval(args) => train_cmd::eval(args),
+        Command::Learner(args) => roles_cmd::learner(args),
+        Command::Actor(args) => roles_cmd::actor(args),
+        Command::Evaluator(args) => roles_cmd::evaluator(args),
         Command::Dev { command } => dev_cmd::run(command),
     };
     match result {

@@ -40,6 +40,15 @@ pub struct TrainArgs {
     /// No progress bar; one line per epoch on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Run env, replay and updates in this one process instead of learner + actors + evaluator.
+    #[arg(long)]
+    pub single_process: bool,
+    /// Actor processes (default: one per core left after the learner, at least one).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Environments per actor process.
+    #[arg(long, default_value_t = 1)]
+    pub envs_per_actor: usize,
 }
 
 #[derive(Args)]
@@ -51,13 +60,16 @@ pub struct EvalArgs {
     pub episodes: usize,
 }
 
-fn cores() -> usize {
+pub fn cores() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
 }
 
 pub fn train(args: TrainArgs) -> Result<()> {
+    if !args.single_process {
+        return crate::launch::train_distributed(&args);
+    }
     let assets = Assets::locate()?;
     let (mut trainer, run) = match &args.resume {
         Some(run) => {
@@ -97,6 +109,32 @@ pub fn train(args: TrainArgs) -> Result<()> {
         }
     };
     run_epochs(&mut trainer, &run, args.quiet)
+}
+
+/// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl`.
+pub fn prepare_run(args: &TrainArgs) -> Result<TrainConfig> {
+    let mut overrides = args.overrides.clone();
+    if let Some(e) = args.epochs {
+        overrides.push(format!("epochs={e}"));
+    }
+    if let Some(s) = args.seed {
+        overrides.push(format!("seed={s}"));
+    }
+    let threads = args.threads.unwrap_or_else(cores);
+    overrides.push(format!("agent.threads={threads}"));
+    let cfg = TrainConfig::resolve(
+        args.preset,
+        args.task,
+        args.algo,
+        args.config.as_deref(),
+        &overrides,
+    )?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(args.out.join("config.toml"), cfg.to_toml())?;
+    // A fresh run starts a fresh metrics file.
+    std::fs::write(args.out.join("metrics.jsonl"), "")?;
+    Ok(cfg)
 }
 
 fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {

@@ -49,6 +49,32 @@ pub struct TrainConfig {
     pub reward_type: RewardType,
     pub agent: AgentConfig,
     pub replay: ReplayConfig,
+    /// How the processes of a distributed run talk (every process reads it from config.toml, so
+    /// they agree).
+    #[serde(default)]
+    pub transport: TransportConfig,
+}
+
+/// Sizing of the one-host transport.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportConfig {
+    /// Most actor processes the shared-memory services admit. 16.
+    pub max_actors: usize,
+    /// Episodes queued at the learner before actors wait. 8.
+    pub episode_queue: usize,
+    /// Updates between weight broadcasts; 0 = once per cycle (`updates_per_episode`).
+    pub broadcast_every: u64,
+}
+
+impl Default for TransportConfig {
+    fn default() -> Self {
+        TransportConfig {
+            max_actors: 16,
+            episode_queue: 8,
+            broadcast_every: 0,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +119,7 @@ impl TrainConfig {
             reward_type: RewardType::Sparse,
             agent,
             replay: ReplayConfig::default(),
+            transport: TransportConfig::default(),
         }
     }
 
@@ -169,6 +196,11 @@ impl TrainConfig {
         if self.episodes_per_epoch == 0 || self.eval_episodes == 0 || self.checkpoint_every == 0 {
             return Err(ConfigError::Invalid(
                 "episodes_per_epoch, eval_episodes and checkpoint_every must be positive".into(),
+            ));
+        }
+        if self.transport.max_actors == 0 || self.transport.episode_queue == 0 {
+            return Err(ConfigError::Invalid(
+                "transport.max_actors and transport.episode_queue must be positive".into(),
             ));
         }
         if self.replay.capacity < fetch_env::MAX_EPISODE_STEPS {

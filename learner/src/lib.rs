@@ -5,11 +5,12 @@
 pub mod checkpoint;
 pub mod config;
 mod core;
+pub mod serve;
 mod trainer;
 
 pub use crate::core::{shape_of, Counters, EpochLosses, LearnerCore};
 pub use actor::{eval_seed, run_episode};
-pub use config::{Preset, TrainConfig};
+pub use config::{Preset, TrainConfig, TransportConfig};
 pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer};
 
 #[derive(Debug, thiserror::Error)]

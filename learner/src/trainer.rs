@@ -4,77 +4,15 @@
 
 use std::time::Instant;
 
-use actor::{eval_seed, run_episode};
+use actor::run_episode;
 use agents::{ActMode, Policy};
+pub use evaluator::{evaluate, EpochMetrics, EvalResult};
 use fetch_env::{Assets, EnvError, FetchEnv};
 use rand::Rng;
 use replay::Episode;
-use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::core::{Counters, LearnerCore};
-
-/// One line of `metrics.jsonl` (the same for single- and multi-process runs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochMetrics {
-    pub epoch: usize,
-    /// Fraction of deterministic test episodes successful at their last step.
-    pub success_rate: f64,
-    /// Mean achieved-to-desired distance at the end of the test episodes.
-    pub mean_final_distance: f64,
-    /// Training env steps so far (test episodes not counted).
-    pub env_steps: u64,
-    pub episodes: u64,
-    pub updates: u64,
-    /// Seconds since the run started (resumes continue the clock).
-    pub wall_s: f64,
-    pub critic_loss: f64,
-    pub actor_loss: f64,
-    pub q_mean: f64,
-    /// SAC's entropy temperature, else null.
-    pub alpha: Option<f64>,
-    /// Version of the weights evaluated (multi-process runs).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub weight_version: Option<u64>,
-}
-
-/// Result of a batch of deterministic test episodes.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EvalResult {
-    pub success_rate: f64,
-    pub mean_final_distance: f64,
-}
-
-/// `episodes` deterministic test episodes of `policy` with the test seeds of `epoch`.
-pub fn evaluate(
-    env: &mut FetchEnv,
-    policy: &mut Policy,
-    norm: &replay::Normalizers,
-    rng: &mut rand_pcg::Pcg64,
-    epoch: usize,
-    episodes: usize,
-    scratch: &mut Episode,
-) -> EvalResult {
-    let mut input = vec![0.0f32; norm.input_dim()];
-    let (mut successes, mut dist) = (0usize, 0.0);
-    for i in 0..episodes {
-        dist += run_episode(
-            env,
-            policy,
-            norm,
-            &mut input,
-            rng,
-            eval_seed(epoch, i),
-            ActMode::Deterministic,
-            scratch,
-        );
-        successes += usize::from(scratch.final_success());
-    }
-    EvalResult {
-        success_rate: successes as f64 / episodes as f64,
-        mean_final_distance: dist / episodes as f64,
-    }
-}
 
 pub struct Trainer {
     pub(crate) core: LearnerCore,
@@ -174,7 +112,7 @@ impl Trainer {
 
     /// `episodes` deterministic test episodes with the seeds of `epoch`.
     pub fn evaluate(&mut self, epoch: usize, episodes: usize) -> EvalResult {
-        evaluate(
+        evaluator::evaluate(
             &mut self.env,
             &mut self.policy,
             &self.core.norm,

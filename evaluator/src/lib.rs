@@ -1,0 +1,229 @@
+//! The evaluator role: deterministic test episodes (seeds disjoint from training) and the
+//! `metrics.jsonl` line per epoch. [`evaluate`] is shared with the single-process trainer;
+//! [`run`] is the evaluator process over iceoryx2.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use actor::weights::{apply, policy_from};
+use actor::{eval_seed, run_episode};
+use agents::{ActMode, Policy};
+use fetch_env::{Assets, FetchEnv, RewardType, Task};
+use rand::SeedableRng;
+use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
+use serde::{Deserialize, Serialize};
+use transport::wire::{EvalRecord, WeightsRecord};
+use transport::{Ipc, IpcConfig, TransportError};
+
+/// One line of `metrics.jsonl` (the same for single- and multi-process runs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    /// Fraction of deterministic test episodes successful at their last step.
+    pub success_rate: f64,
+    /// Mean achieved-to-desired distance at the end of the test episodes.
+    pub mean_final_distance: f64,
+    /// Training env steps so far (test episodes not counted).
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub updates: u64,
+    /// Seconds since the run started (resumes continue the clock).
+    pub wall_s: f64,
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub q_mean: f64,
+    /// SAC's entropy temperature, else null.
+    pub alpha: Option<f64>,
+    /// Version of the weights evaluated (multi-process runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_version: Option<u64>,
+}
+
+/// Result of a batch of deterministic test episodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalResult {
+    pub success_rate: f64,
+    pub mean_final_distance: f64,
+}
+
+/// `episodes` deterministic test episodes of `policy` with the test seeds of `epoch`. Success is
+/// `is_success` at the last step, as in the HER papers.
+pub fn evaluate(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    rng: &mut rand_pcg::Pcg64,
+    epoch: usize,
+    episodes: usize,
+    scratch: &mut Episode,
+) -> EvalResult {
+    let mut input = vec![0.0f32; norm.input_dim()];
+    let (mut successes, mut dist) = (0usize, 0.0);
+    for i in 0..episodes {
+        dist += run_episode(
+            env,
+            policy,
+            norm,
+            &mut input,
+            rng,
+            eval_seed(epoch, i),
+            ActMode::Deterministic,
+            scratch,
+        );
+        successes += usize::from(scratch.final_success());
+    }
+    EvalResult {
+        success_rate: successes as f64 / episodes as f64,
+        mean_final_distance: dist / episodes as f64,
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct EvaluatorOptions {
+    pub ipc: IpcConfig,
+    pub task: Task,
+    pub reward_type: RewardType,
+    pub episodes: usize,
+    /// `metrics.jsonl` is appended here.
+    pub run_dir: PathBuf,
+    pub replay: ReplayConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvaluatorError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Env(#[from] fetch_env::EnvError),
+    #[error("weights from the learner are unusable: {0}")]
+    Weights(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+/// Evaluates every epoch's weights as they arrive; returns the epochs evaluated once the learner
+/// says stop (or on `shutdown`).
+pub fn run(
+    opts: &EvaluatorOptions,
+    assets: &Assets,
+    shutdown: Arc<AtomicBool>,
+) -> Result<usize, EvaluatorError> {
+    let shape = EpisodeShape {
+        steps: fetch_env::MAX_EPISODE_STEPS,
+        obs_dim: opts.task.obs_dim(),
+        goal_dim: fetch_env::GOAL_DIM,
+        action_dim: fetch_env::ACTION_DIM,
+    };
+    let mut env = FetchEnv::with_reward(opts.task, assets, opts.reward_type)?;
+    let ipc = Ipc::open("evaluator", opts.ipc)?;
+    let epochs_rx = ipc.epoch_weights_subscriber()?;
+    let weights_rx = ipc.weights_subscriber()?;
+    let eval_tx = ipc.eval_sender(shutdown.clone())?;
+    let path = opts.run_dir.join("metrics.jsonl");
+    let io = |source| EvaluatorError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io)?;
+
+    let mut norm = Normalizers::new(&shape, &opts.replay);
+    let mut policy: Option<Policy> = None;
+    let mut record = WeightsRecord::default();
+    let mut latest = WeightsRecord::default();
+    let mut scratch = Episode::with_shape(shape);
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    let mut evaluated = 0usize;
+    let mut bytes = Vec::new();
+    loop {
+        if shutdown.load(Ordering::Relaxed) {
+            return Ok(evaluated);
+        }
+        // Every queued epoch-end record, oldest first.
+        let mut pending = false;
+        let mut bad = None;
+        epochs_rx.receive(|b| match record.decode_into(b) {
+            Ok(()) => pending = true,
+            Err(e) => bad = Some(e.to_string()),
+        })?;
+        if let Some(e) = bad {
+            eprintln!("evaluator: refused a weights record: {e}");
+            continue;
+        }
+        if pending && record.epoch as usize > evaluated && record.run_id == opts.ipc.run_id {
+            let p = match policy.as_mut() {
+                Some(p) => p,
+                None => {
+                    policy.insert(policy_from(&record, 0.0, 0.0).map_err(EvaluatorError::Weights)?)
+                }
+            };
+            apply(&record, p, &mut norm).map_err(EvaluatorError::Weights)?;
+            let epoch = record.epoch as usize;
+            let r = evaluate(
+                &mut env,
+                p,
+                &norm,
+                &mut rng,
+                epoch,
+                opts.episodes,
+                &mut scratch,
+            );
+            let s = record.stats;
+            let line = EpochMetrics {
+                epoch,
+                success_rate: r.success_rate,
+                mean_final_distance: r.mean_final_distance,
+                env_steps: s.env_steps,
+                episodes: s.episodes,
+                updates: record.updates,
+                wall_s: s.wall_s,
+                critic_loss: s.critic_loss,
+                actor_loss: s.actor_loss,
+                q_mean: s.q_mean,
+                alpha: (!s.alpha.is_nan()).then_some(s.alpha),
+                weight_version: Some(record.version),
+            };
+            let text = serde_json::to_string(&line).expect("metrics serialise");
+            writeln!(metrics, "{text}")
+                .and_then(|()| metrics.flush())
+                .map_err(io)?;
+            EvalRecord {
+                run_id: opts.ipc.run_id,
+                epoch: epoch as u32,
+                weight_version: record.version,
+                episodes: opts.episodes as u32,
+                success_rate: r.success_rate,
+                mean_final_distance: r.mean_final_distance,
+            }
+            .encode(&mut bytes);
+            match eval_tx.send(&bytes) {
+                Ok(()) | Err(TransportError::Shutdown) => {}
+                Err(e) => return Err(e.into()),
+            }
+            evaluated = epoch;
+            if record.stop {
+                return Ok(evaluated);
+            }
+            continue;
+        }
+        // A stop without a new epoch (the run was interrupted) also ends the evaluator.
+        let mut stop = false;
+        weights_rx.receive_latest(|b| {
+            stop =
+                latest.decode_into(b).is_ok() && latest.stop && latest.epoch as usize <= evaluated
+        })?;
+        if stop {
+            return Ok(evaluated);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
