@@ -117,7 +117,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     let (cfg, run_id) = args.run.load()?;
     let shutdown = shutdown_flag()?;
     let assets = Assets::locate()?;
-    let actor_id = args.actor_id.unwrap_or_else(|| std::process::id());
+    let actor_id = args.actor_id.unwrap_or_else(std::process::id);
     let opts = actor::ActorOptions {
         ipc: ipc_config(&cfg, run_id),
         actor_id,

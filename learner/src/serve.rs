@@ -286,7 +286,7 @@ pub fn serve(
                                 &mut bytes,
                             )?;
                             epoch_tx.publish(&bytes).map_err(ipc_err)?;
-                            if epoch % cfg.checkpoint_every == 0 || done {
+                            if epoch.is_multiple_of(cfg.checkpoint_every) || done {
                                 checkpoint::save(&core, &opts.run_dir)?;
                             }
                         }

@@ -15,12 +15,13 @@ const SHAPE: EpisodeShape = EpisodeShape {
 
 fn record() -> EpisodeRecord {
     let t = SHAPE.steps;
-    let mut e = Episode::default();
-    e.obs = (0..(t + 1) * 25).map(|i| i as f32 * 0.01).collect();
-    e.achieved = (0..(t + 1) * 3).map(|i| i as f32 * 0.02).collect();
-    e.desired = vec![1.3; t * 3];
-    e.actions = (0..t * 4).map(|i| ((i as f32) * 0.1).sin()).collect();
-    e.success = (0..t).map(|i| (i % 7 == 0) as u8 as f32).collect();
+    let e = Episode {
+        obs: (0..(t + 1) * 25).map(|i| i as f32 * 0.01).collect(),
+        achieved: (0..(t + 1) * 3).map(|i| i as f32 * 0.02).collect(),
+        desired: vec![1.3; t * 3],
+        actions: (0..t * 4).map(|i| ((i as f32) * 0.1).sin()).collect(),
+        success: (0..t).map(|i| (i % 7 == 0) as u8 as f32).collect(),
+    };
     EpisodeRecord {
         run_id: 7,
         actor_id: 3,

@@ -1,0 +1,214 @@
+//! Learner, actors and evaluator as real processes over iceoryx2 on this host.
+
+use std::time::Duration;
+
+use fetchrl_tests::{metrics, run_dir, write_config, Proc, StatusWatch};
+use learner::serve::ipc_config;
+use transport::Ipc;
+
+/// Small nets and short epochs: each epoch takes about a second.
+const TINY: &[&str] = &[
+    "episodes_per_epoch=6",
+    "updates_per_episode=10",
+    "eval_episodes=3",
+    "agent.batch_size=64",
+    "agent.hidden=[64, 64]",
+    "agent.threads=1",
+    "agent.target_update_every=10",
+];
+
+fn role(dir: &std::path::Path, run_hex: &str, role: &str, extra: &[&str], log: &str) -> Proc {
+    let d = dir.to_str().unwrap();
+    let mut args = vec![role, "--run-dir", d, "--run-id", run_hex];
+    args.extend_from_slice(extra);
+    Proc::spawn(&args, dir.join(log))
+}
+
+#[test]
+fn two_actors_learner_and_evaluator_solve_reach() {
+    let dir = run_dir("reach2");
+    let d = dir.to_str().unwrap();
+    let mut train = Proc::spawn(
+        &[
+            "train",
+            "--task",
+            "reach",
+            "--algo",
+            "ddpg",
+            "--preset",
+            "baselines",
+            "--epochs",
+            "2",
+            "--seed",
+            "3",
+            "--set",
+            "episodes_per_epoch=20",
+            "--set",
+            "eval_episodes=20",
+            "--actors",
+            "2",
+            "--out",
+            d,
+            "--quiet",
+        ],
+        dir.join("train.log"),
+    );
+    let status = train
+        .wait_for(Duration::from_secs(240))
+        .expect("train finishes");
+    assert!(status.success(), "{}", train.output());
+    let m = metrics(&dir);
+    assert_eq!(m.len(), 2, "{m:?}");
+    assert_eq!(
+        m[1]["updates"], 1600,
+        "the replay ratio holds whatever the actor count"
+    );
+    assert_eq!(m[1]["episodes"], 40);
+    let success = m[1]["success_rate"].as_f64().unwrap();
+    assert!(
+        success >= 0.9,
+        "Reach with 2 actors: success {success}\n{}",
+        train.output()
+    );
+    // Both actors delivered episodes.
+    for i in 0..2 {
+        let log = std::fs::read_to_string(dir.join(format!("logs/actor-{i}.log"))).unwrap();
+        let episodes: u64 = log
+            .split_whitespace()
+            .skip_while(|w| *w != format!("{i}:").as_str())
+            .nth(1)
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0);
+        assert!(episodes > 0, "actor {i} sent nothing: {log}");
+    }
+}
+
+#[test]
+fn a_killed_actor_leaves_training_going_and_a_restarted_one_rejoins() {
+    let dir = run_dir("kill");
+    let mut sets = TINY.to_vec();
+    sets.push("epochs=60");
+    let cfg = write_config(&dir, "reach", "ddpg", &sets);
+    let run_id = 0x7e57_0000_0000_0001u64 ^ u64::from(std::process::id());
+    let hex = format!("{run_id:016x}");
+    let watch = StatusWatch::new(&cfg, run_id);
+    let mut learner = role(&dir, &hex, "learner", &[], "learner.log");
+    let _evaluator = role(&dir, &hex, "evaluator", &[], "evaluator.log");
+    let a0 = role(&dir, &hex, "actor", &["--actor-id", "0"], "actor-0.log");
+    let _a1 = role(&dir, &hex, "actor", &["--actor-id", "1"], "actor-1.log");
+    let s = watch.wait_until(Duration::from_secs(60), |s| s.epoch >= 2);
+    a0.signal(libc::SIGKILL);
+    // Training goes on with actor 1 alone.
+    let after_kill = watch.wait_until(Duration::from_secs(60), |t| t.epoch >= s.epoch + 3);
+    assert_eq!(after_kill.rejected, 0);
+    // A restarted actor 0 gets the current weights at once and delivers again.
+    let mut a0b = role(&dir, &hex, "actor", &["--actor-id", "0"], "actor-0b.log");
+    let before = after_kill.episodes;
+    watch.wait_until(Duration::from_secs(60), |t| t.episodes >= before + 12);
+    a0b.signal(libc::SIGTERM);
+    assert!(
+        a0b.wait_for(Duration::from_secs(20))
+            .expect("actor exits on SIGTERM")
+            .success(),
+        "{}",
+        a0b.output()
+    );
+    let out = a0b.output();
+    let episodes: u64 = out
+        .split("0: ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(episodes > 0, "the restarted actor delivered nothing: {out}");
+    learner.signal(libc::SIGTERM);
+    assert!(
+        learner
+            .wait_for(Duration::from_secs(30))
+            .expect("learner exits")
+            .success(),
+        "{}",
+        learner.output()
+    );
+}
+
+#[test]
+fn a_malformed_episode_is_refused_and_counted_without_stopping_the_learner() {
+    let dir = run_dir("malformed");
+    let mut sets = TINY.to_vec();
+    sets.push("epochs=3");
+    let cfg = write_config(&dir, "push", "td3", &sets);
+    let run_id = 0x0bad_0000_0000_0002u64 ^ u64::from(std::process::id());
+    let hex = format!("{run_id:016x}");
+    let watch = StatusWatch::new(&cfg, run_id);
+    let mut learner = role(&dir, &hex, "learner", &[], "learner.log");
+    let _evaluator = role(&dir, &hex, "evaluator", &[], "evaluator.log");
+    watch.wait_until(Duration::from_secs(30), |_| true);
+    // A rogue publisher on the run's episode service: garbage, a wrong version, a NaN episode.
+    let ipc = Ipc::open("rogue", ipc_config(&cfg, run_id)).unwrap();
+    let tx = ipc
+        .episode_sender(std::sync::Arc::new(std::sync::atomic::AtomicBool::new(
+            false,
+        )))
+        .unwrap();
+    tx.send(b"definitely not an episode").unwrap();
+    let mut wrong_version = vec![0u8; 64];
+    wrong_version[..4].copy_from_slice(b"FRLE");
+    wrong_version[4] = 99;
+    tx.send(&wrong_version).unwrap();
+    let s = watch.wait_until(Duration::from_secs(30), |s| s.rejected >= 2);
+    assert_eq!(s.episodes, 0, "nothing refused may be stored");
+    // The learner is alive and trains normally once a real actor joins.
+    let _actor = role(&dir, &hex, "actor", &["--actor-id", "0"], "actor.log");
+    let status = learner
+        .wait_for(Duration::from_secs(120))
+        .expect("learner finishes");
+    assert!(status.success(), "{}", learner.output());
+    let log = learner.output();
+    assert!(
+        log.contains("refused an episode") && log.contains("2 episodes refused"),
+        "{log}"
+    );
+    assert_eq!(metrics(&dir).len(), 3);
+}
+
+#[test]
+fn two_runs_on_one_host_stay_apart() {
+    let (da, db) = (run_dir("apart-a"), run_dir("apart-b"));
+    let mut sets = TINY.to_vec();
+    sets.push("epochs=2");
+    let mut sets_b = sets.clone();
+    sets_b.push("episodes_per_epoch=4");
+    let _ = write_config(&da, "reach", "ddpg", &sets);
+    let _ = write_config(&db, "reach", "sac", &sets_b);
+    // Distinct run directories give distinct default run ids.
+    let spawn_all = |d: &std::path::Path| {
+        let s = d.to_str().unwrap().to_string();
+        vec![
+            Proc::spawn(&["learner", "--run-dir", &s], d.join("learner.log")),
+            Proc::spawn(&["evaluator", "--run-dir", &s], d.join("evaluator.log")),
+            Proc::spawn(
+                &["actor", "--run-dir", &s, "--actor-id", "0"],
+                d.join("actor.log"),
+            ),
+        ]
+    };
+    let mut a = spawn_all(&da);
+    let mut b = spawn_all(&db);
+    for (procs, name) in [(&mut a, "a"), (&mut b, "b")] {
+        let st = procs[0]
+            .wait_for(Duration::from_secs(120))
+            .expect("learner finishes");
+        assert!(st.success(), "run {name}: {}", procs[0].output());
+    }
+    let (ma, mb) = (metrics(&da), metrics(&db));
+    assert_eq!(ma.len(), 2);
+    assert_eq!(mb.len(), 2);
+    // Each learner ingested exactly its own run's episodes.
+    assert_eq!(ma[1]["episodes"], 12);
+    assert_eq!(mb[1]["episodes"], 8);
+    assert!(
+        mb[1]["alpha"].is_number() && ma[1]["alpha"].is_null(),
+        "each run's evaluator saw its own weights"
+    );
+}

@@ -1,0 +1,167 @@
+//! Helpers for the cross-process tests: the fetchrl binary, run directories, processes that are
+//! killed when a test ends, and waiting on a run's status.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use learner::serve::ipc_config;
+use learner::TrainConfig;
+use transport::wire::StatusRecord;
+use transport::Ipc;
+
+/// The release binary the workspace build produced (override with FETCHRL_BIN).
+pub fn fetchrl_bin() -> PathBuf {
+    if let Ok(p) = std::env::var("FETCHRL_BIN") {
+        return PathBuf::from(p);
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf();
+    for profile in ["release", "debug"] {
+        let p = root.join("target").join(profile).join("fetchrl");
+        if p.is_file() {
+            return p;
+        }
+    }
+    panic!(
+        "no fetchrl binary under target/: run `cargo build --release` first (or set FETCHRL_BIN)"
+    );
+}
+
+/// A fresh run directory under the system temp dir.
+pub fn run_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fetchrl-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create run dir");
+    d
+}
+
+/// Writes a resolved config for `task`/`algo` with `sets` overrides into `dir/config.toml`.
+pub fn write_config(dir: &Path, task: &str, algo: &str, sets: &[&str]) -> TrainConfig {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let cfg = TrainConfig::resolve(
+        learner::Preset::Baselines,
+        task.parse().expect("task"),
+        algo.parse().expect("algo"),
+        None,
+        &sets,
+    )
+    .expect("config");
+    std::fs::write(dir.join("config.toml"), cfg.to_toml()).expect("write config");
+    std::fs::write(dir.join("metrics.jsonl"), "").expect("metrics");
+    cfg
+}
+
+/// A child process that is killed when dropped, with its output in a log file.
+pub struct Proc {
+    pub child: Child,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    pub fn spawn(args: &[&str], log: PathBuf) -> Proc {
+        let f = std::fs::File::create(&log).expect("log file");
+        let child = Command::new(fetchrl_bin())
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().expect("dup"))
+            .stderr(f)
+            .spawn()
+            .expect("spawn fetchrl");
+        Proc { child, log }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(self.pid(), sig);
+        }
+    }
+
+    /// Waits up to `limit` for exit; returns the exit status.
+    pub fn wait_for(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    pub fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Reads a run's status from the learner over iceoryx2.
+pub struct StatusWatch {
+    _ipc: Ipc,
+    rx: transport::ipc::Receiver,
+    run_id: u64,
+}
+
+impl StatusWatch {
+    pub fn new(cfg: &TrainConfig, run_id: u64) -> StatusWatch {
+        let ipc = Ipc::open("test-watch", ipc_config(cfg, run_id)).expect("ipc");
+        let rx = ipc.status_subscriber().expect("status");
+        StatusWatch {
+            _ipc: ipc,
+            rx,
+            run_id,
+        }
+    }
+
+    pub fn latest(&self) -> Option<StatusRecord> {
+        let mut s = None;
+        self.rx
+            .receive_latest(|b| s = StatusRecord::decode(b).ok())
+            .ok()?;
+        s.filter(|s| s.run_id == self.run_id)
+    }
+
+    /// Polls until `pred` holds for the newest status, up to `limit`.
+    pub fn wait_until(
+        &self,
+        limit: Duration,
+        mut pred: impl FnMut(&StatusRecord) -> bool,
+    ) -> StatusRecord {
+        let deadline = Instant::now() + limit;
+        let mut last = None;
+        while Instant::now() < deadline {
+            if let Some(s) = self.latest() {
+                if pred(&s) {
+                    return s;
+                }
+                last = Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!("status condition not reached within {limit:?}; last status {last:?}");
+    }
+}
+
+/// The metrics lines of a run.
+pub fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
