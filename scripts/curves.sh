@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Learning curves for results/: every algorithm on Reach and Push with both presets.
-# Usage: scripts/curves.sh [REACH_EPOCHS] [PUSH_EPOCHS]   (a benchmark, not a test: it takes long)
+# Usage: scripts/curves.sh [REACH_EPOCHS] [PUSH_BASELINES_EPOCHS] [PUSH_PAPER_EPOCHS]
+# (a benchmark, not a test: it takes long)
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 reach_epochs=${1:-5}
 push_epochs=${2:-30}
+push_paper_epochs=${3:-$push_epochs}
 bin=${FETCHRL_BIN:-target/release/fetchrl}
 commit=$(git rev-parse --short HEAD)
 run() {
@@ -25,6 +27,5 @@ run() {
 for preset in baselines paper; do
   for algo in ddpg td3 sac; do run reach "$algo" "$preset" "$reach_epochs"; done
 done
-for preset in baselines paper; do
-  for algo in ddpg td3 sac; do run push "$algo" "$preset" "$push_epochs"; done
-done
+for algo in ddpg td3 sac; do run push "$algo" baselines "$push_epochs"; done
+for algo in ddpg td3 sac; do run push "$algo" paper "$push_paper_epochs"; done

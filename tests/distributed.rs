@@ -15,6 +15,7 @@ const TINY: &[&str] = &[
     "agent.hidden=[64, 64]",
     "agent.threads=1",
     "agent.target_update_every=10",
+    "grpc.bind=127.0.0.1:0",
 ];
 
 fn role(dir: &std::path::Path, run_hex: &str, role: &str, extra: &[&str], log: &str) -> Proc {

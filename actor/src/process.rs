@@ -2,7 +2,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use agents::ActMode;
 use fetch_env::{Assets, FetchEnv, RewardType, Task, MAX_EPISODE_STEPS};
@@ -111,7 +111,6 @@ pub fn run(
     };
     out.episode = replay::Episode::with_shape(shape);
     let mut bytes = Vec::with_capacity(transport::wire::episode_len(&shape));
-    let started = Instant::now();
     'run: loop {
         for env in envs.iter_mut() {
             if shutdown.load(Ordering::Relaxed) {
@@ -164,6 +163,5 @@ pub fn run(
         }
     }
     report.throttled_ms = episodes_tx.throttled_ms();
-    let _ = started;
     Ok(report)
 }

@@ -11,6 +11,16 @@ use rand::{Rng, SeedableRng};
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
+    /// iceoryx2 transport: episode throughput (encode → shared memory → decode + validate) and
+    /// weight-broadcast latency (publish → decoded and applied to a policy) for the 3×256 actor.
+    Transport {
+        #[arg(long, default_value_t = 20000)]
+        episodes: usize,
+        #[arg(long, default_value_t = 200)]
+        broadcasts: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time learner updates (batch 256 by default) for one algorithm.
     Learner {
         #[arg(long, default_value = "ddpg")]
@@ -38,6 +48,11 @@ pub enum BenchCommand {
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
+        BenchCommand::Transport {
+            episodes,
+            broadcasts,
+            json,
+        } => transport_bench(episodes, broadcasts, json),
         BenchCommand::Learner {
             algo,
             threads,
@@ -262,6 +277,141 @@ fn learner(
             println!("  PyTorch eager      {e:>7.2} ms  (fetchrl {:.2}×)", e / ms);
             println!("  PyTorch fused Adam {f:>7.2} ms  (fetchrl {:.2}×)", f / ms);
         }
+    }
+    Ok(())
+}
+
+fn transport_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
+    use fetch_env::Task;
+    use learner::{serve::ipc_config, Preset, TrainConfig};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    use transport::wire::{EpisodeRecord, WeightsRecord};
+
+    let cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
+    let shape = learner::shape_of(&cfg);
+    let run_id = std::process::id() as u64 ^ 0xbe4c_0000_0000_0000;
+    let mut ipc_cfg = ipc_config(&cfg, run_id);
+    ipc_cfg.episode_queue = 64;
+    // A realistic episode record from a real env.
+    let assets = fetch_env::Assets::locate()?;
+    let mut env = fetch_env::FetchEnv::new(Task::Push, &assets)?;
+    let agent = Agent::new(cfg.agent.clone(), 0)?;
+    let mut policy = agent.policy();
+    let norm = replay::Normalizers::new(&shape, &cfg.replay);
+    let mut rec = EpisodeRecord {
+        run_id,
+        ..Default::default()
+    };
+    let mut input = vec![0.0; cfg.agent.input_dim];
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    actor::run_episode(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut input,
+        &mut rng,
+        1,
+        agents::ActMode::Explore,
+        &mut rec.episode,
+    );
+    let mut bytes = Vec::new();
+    rec.encode(Task::Push, &shape, &mut bytes);
+
+    // Episodes: a sender thread (the actor) and this thread (the learner) over one service.
+    let learner_ipc = transport::Ipc::open("bench-learner", ipc_cfg)?;
+    let rx = learner_ipc.episode_receiver()?;
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let payload = bytes.clone();
+    let t0 = Instant::now();
+    let sender = std::thread::spawn(move || -> Result<u64> {
+        let ipc = transport::Ipc::open("bench-actor", ipc_cfg)?;
+        let tx = ipc.episode_sender(shutdown)?;
+        for _ in 0..episodes {
+            tx.send(&payload)?;
+        }
+        Ok(tx.throttled_ms())
+    });
+    let mut got = 0usize;
+    let mut decoded = EpisodeRecord::default();
+    let mut bad = 0usize;
+    while got < episodes {
+        let mut ok = true;
+        if rx.receive(|b| ok = decoded.decode_into(b, Task::Push, &shape).is_ok())? {
+            got += 1;
+            bad += usize::from(!ok);
+        } else {
+            std::thread::yield_now();
+        }
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let throttled = sender
+        .join()
+        .map_err(|_| anyhow::anyhow!("sender thread panicked"))??;
+    anyhow::ensure!(bad == 0, "{bad} episodes failed to decode");
+
+    // Weights: publish a 3×256 actor with the normaliser; a subscriber decodes and applies it.
+    let wpub = learner_ipc.weights_publisher()?;
+    let sub_ipc = transport::Ipc::open("bench-sub", ipc_cfg)?;
+    let wsub = sub_ipc.weights_subscriber()?;
+    let nets = agent.nets();
+    let mut w = WeightsRecord {
+        run_id,
+        version: 0,
+        algo: actor::weights::algo_code(Algo::Ddpg),
+        sizes: nets.actor.spec().sizes.iter().map(|&s| s as u32).collect(),
+        params: nets.actor.params().to_vec(),
+        obs_mean: vec![0.0; shape.obs_dim],
+        obs_std: vec![1.0; shape.obs_dim],
+        goal_mean: vec![0.0; 3],
+        goal_std: vec![1.0; 3],
+        ..Default::default()
+    };
+    let mut wbytes = Vec::new();
+    let mut latencies = Vec::with_capacity(broadcasts);
+    let mut target = actor::weights::policy_from(&w, 0.2, 0.3).map_err(anyhow::Error::msg)?;
+    let mut target_norm = replay::Normalizers::new(&shape, &cfg.replay);
+    let mut back = WeightsRecord::default();
+    for v in 1..=broadcasts as u64 {
+        w.version = v;
+        let t = Instant::now();
+        w.encode(&mut wbytes);
+        wpub.publish(&wbytes)?;
+        let mut done = false;
+        while !done {
+            wsub.receive_latest(|b| {
+                if back.decode_into(b).is_ok() && back.version == v {
+                    done = actor::weights::apply(&back, &mut target, &mut target_norm).is_ok();
+                }
+            })?;
+        }
+        latencies.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    latencies.sort_by(|a, b| a.total_cmp(b));
+    let p50 = latencies[latencies.len() / 2];
+    let p99 = latencies[(latencies.len() * 99) / 100];
+    let result = serde_json::json!({
+        "episode_bytes": bytes.len(),
+        "episodes": episodes,
+        "episodes_per_s": episodes as f64 / secs,
+        "env_steps_per_s": (episodes * shape.steps) as f64 / secs,
+        "mb_per_s": (episodes * bytes.len()) as f64 / secs / 1e6,
+        "sender_throttled_ms": throttled,
+        "weights_bytes": wbytes.len(),
+        "broadcast_latency_us_p50": p50,
+        "broadcast_latency_us_p99": p99,
+    });
+    if json {
+        println!("{result}");
+    } else {
+        println!(
+            "iceoryx2 transport, Push episodes of {} bytes, DDPG 3×256 weights of {} bytes:",
+            bytes.len(),
+            wbytes.len()
+        );
+        println!("  episodes        {:>9.0} episodes/s  ({:.0} env steps/s, {:.0} MB/s, decode + validation included)",
+            episodes as f64 / secs, (episodes * shape.steps) as f64 / secs, (episodes * bytes.len()) as f64 / secs / 1e6);
+        println!("  weights         p50 {p50:.0} µs, p99 {p99:.0} µs (encode, publish, receive, decode, apply)");
     }
     Ok(())
 }

@@ -10,6 +10,7 @@ mod dev_cmd;
 mod env_cmd;
 mod launch;
 mod roles_cmd;
+mod status_cmd;
 mod train_cmd;
 
 #[derive(Parser)]
@@ -38,6 +39,8 @@ enum Command {
     Actor(roles_cmd::ActorArgs),
     /// The evaluator process of a distributed run.
     Evaluator(roles_cmd::EvaluatorArgs),
+    /// A run's status over gRPC (table or JSON; --watch to follow; --stop, --checkpoint).
+    Status(status_cmd::StatusArgs),
     /// Deterministic success rate of a checkpointed policy.
     Eval(train_cmd::EvalArgs),
     /// Benchmarks of the learning engine.
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train_cmd::train(args),
         Command::Eval(args) => train_cmd::eval(args),
         Command::Learner(args) => roles_cmd::learner(args),
+        Command::Status(args) => status_cmd::run(args),
         Command::Actor(args) => roles_cmd::actor(args),
         Command::Evaluator(args) => roles_cmd::evaluator(args),
         Command::Dev { command } => dev_cmd::run(command),

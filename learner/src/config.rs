@@ -53,6 +53,53 @@ pub struct TrainConfig {
     /// they agree).
     #[serde(default)]
     pub transport: TransportConfig,
+    /// The learner's gRPC status and control service.
+    #[serde(default)]
+    pub grpc: GrpcConfig,
+}
+
+/// Where the learner serves gRPC and how callers prove who they are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GrpcConfig {
+    /// Serve at all. true.
+    pub enabled: bool,
+    /// Bind address; port 0 picks a free one (written to `grpc.addr` in the run directory).
+    /// "127.0.0.1:50051". A non-loopback address requires a token.
+    pub bind: String,
+    /// File holding the shared token (else the FETCHRL_TOKEN environment variable, else none).
+    pub token_file: Option<String>,
+}
+
+impl Default for GrpcConfig {
+    fn default() -> Self {
+        GrpcConfig {
+            enabled: true,
+            bind: "127.0.0.1:50051".into(),
+            token_file: None,
+        }
+    }
+}
+
+impl GrpcConfig {
+    /// The token from `token_file` or `FETCHRL_TOKEN`, trimmed; None when neither is set.
+    pub fn token(&self) -> Result<Option<String>, ConfigError> {
+        if let Some(path) = &self.token_file {
+            let t = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.clone(),
+                source,
+            })?;
+            let t = t.trim().to_string();
+            if t.is_empty() {
+                return Err(ConfigError::Invalid(format!("token file {path} is empty")));
+            }
+            return Ok(Some(t));
+        }
+        Ok(std::env::var("FETCHRL_TOKEN")
+            .ok()
+            .map(|t| t.trim().to_string())
+            .filter(|t| !t.is_empty()))
+    }
 }
 
 /// Sizing of the one-host transport.
@@ -120,6 +167,7 @@ impl TrainConfig {
             agent,
             replay: ReplayConfig::default(),
             transport: TransportConfig::default(),
+            grpc: GrpcConfig::default(),
         }
     }
 
@@ -197,6 +245,12 @@ impl TrainConfig {
             return Err(ConfigError::Invalid(
                 "episodes_per_epoch, eval_episodes and checkpoint_every must be positive".into(),
             ));
+        }
+        if self.grpc.enabled && self.grpc.bind.parse::<std::net::SocketAddr>().is_err() {
+            return Err(ConfigError::Invalid(format!(
+                "grpc.bind = {:?} is not HOST:PORT",
+                self.grpc.bind
+            )));
         }
         if self.transport.max_actors == 0 || self.transport.episode_queue == 0 {
             return Err(ConfigError::Invalid(

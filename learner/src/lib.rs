@@ -10,7 +10,7 @@ mod trainer;
 
 pub use crate::core::{shape_of, Counters, EpochLosses, LearnerCore};
 pub use actor::{eval_seed, run_episode};
-pub use config::{Preset, TrainConfig, TransportConfig};
+pub use config::{GrpcConfig, Preset, TrainConfig, TransportConfig};
 pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer};
 
 #[derive(Debug, thiserror::Error)]

@@ -41,6 +41,8 @@ pub struct Refusals {
 /// What the learner did.
 #[derive(Debug, Clone, Default)]
 pub struct ServeReport {
+    /// (epoch, success rate) from the evaluator, in arrival order.
+    pub history: Vec<(u32, f64)>,
     pub epochs: usize,
     pub episodes: u64,
     pub updates: u64,
@@ -54,6 +56,8 @@ pub struct ServeReport {
 struct ActorSeen {
     id: u32,
     next_sequence: u64,
+    episodes: u64,
+    last_seen: Instant,
 }
 
 fn weights_record(
@@ -170,6 +174,10 @@ pub fn serve(
     let shape = *core.shape();
     let run_id = opts.ipc.run_id;
     let started = Instant::now();
+    let grpc = start_grpc(&cfg, &opts.run_dir)?;
+    let mut rates = Rates::new(&core);
+    let mut last_losses = crate::core::EpochLosses::default();
+    let mut stopping = false;
     let wall0 = core.counters().wall_s;
     let mut report = ServeReport::default();
     let mut version = 1u64;
@@ -206,7 +214,7 @@ pub fn serve(
     )?;
 
     let mut done = core.counters().epoch >= cfg.epochs;
-    while !done && !shutdown.load(Ordering::Relaxed) {
+    while !done && !stopping && !shutdown.load(Ordering::Relaxed) {
         let mut busy = false;
         if core.updates_owed() > 0 {
             core.update();
@@ -261,6 +269,7 @@ pub fn serve(
                                 core.update();
                             }
                             let losses = core.take_epoch_losses();
+                            last_losses = losses;
                             let epoch = c.epoch + 1;
                             core.counters_mut().epoch = epoch;
                             core.counters_mut().wall_s = wall0 + started.elapsed().as_secs_f64();
@@ -309,6 +318,39 @@ pub fn serve(
                 version,
                 wall0 + started.elapsed().as_secs_f64(),
             );
+            if let Some((server, control)) = &grpc {
+                let view = GrpcView {
+                    core: &core,
+                    report: &report,
+                    actors: &actors,
+                    losses: &last_losses,
+                    version,
+                    run_id,
+                };
+                let (ups, sps) = rates.sample(&core);
+                server.update(|s| {
+                    fill_status(s, &view, grpc::pb::RunState::Training, ups, sps, started)
+                });
+                while let Ok(c) = control.try_recv() {
+                    match c {
+                        grpc::Control::Save(reply) => {
+                            let r = checkpoint::save(&core, &opts.run_dir)
+                                .map(|()| grpc::pb::SaveCheckpointReply {
+                                    path: checkpoint::dir_of(&opts.run_dir).display().to_string(),
+                                    epoch: core.counters().epoch as u32,
+                                    updates: core.agent().updates(),
+                                })
+                                .map_err(|e| e.to_string());
+                            let _ = reply.send(r);
+                        }
+                        grpc::Control::Stop => {
+                            eprintln!("learner: stop requested over gRPC");
+                            stopping = true;
+                            server.update(|s| s.state = grpc::pb::RunState::Stopping as i32);
+                        }
+                    }
+                }
+            }
         }
         if !busy {
             std::thread::sleep(Duration::from_micros(200));
@@ -355,7 +397,152 @@ pub fn serve(
         version,
         wall0 + started.elapsed().as_secs_f64(),
     );
+    if let Some((server, _)) = &grpc {
+        let view = GrpcView {
+            core: &core,
+            report: &report,
+            actors: &actors,
+            losses: &last_losses,
+            version,
+            run_id,
+        };
+        server.update(|s| fill_status(s, &view, grpc::pb::RunState::Done, 0.0, 0.0, started));
+        // Let watchers see the final state before the server goes away.
+        std::thread::sleep(Duration::from_millis(300));
+    }
     Ok(report)
+}
+
+/// Starts the gRPC server when configured; writes the bound address to `run_dir/grpc.addr`.
+fn start_grpc(
+    cfg: &TrainConfig,
+    run_dir: &std::path::Path,
+) -> Result<Option<(grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>)>, Error> {
+    if !cfg.grpc.enabled {
+        return Ok(None);
+    }
+    let bind: std::net::SocketAddr =
+        cfg.grpc.bind.parse().map_err(|_| {
+            Error::Config(format!("grpc.bind = {:?} is not HOST:PORT", cfg.grpc.bind))
+        })?;
+    let token = cfg.grpc.token()?;
+    let (server, control) =
+        grpc::StatusServer::start(bind, token).map_err(|e| Error::Config(e.to_string()))?;
+    let addr = server.local_addr();
+    let path = run_dir.join("grpc.addr");
+    std::fs::write(&path, format!("{addr}\n")).map_err(|source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    eprintln!("learner: gRPC status on {addr}");
+    Ok(Some((server, control)))
+}
+
+/// Updates/s and env steps/s over the last few seconds.
+struct Rates {
+    at: Instant,
+    updates: u64,
+    steps: u64,
+    ups: f64,
+    sps: f64,
+}
+
+impl Rates {
+    fn new(core: &LearnerCore) -> Self {
+        Rates {
+            at: Instant::now(),
+            updates: core.agent().updates(),
+            steps: core.counters().env_steps,
+            ups: 0.0,
+            sps: 0.0,
+        }
+    }
+    fn sample(&mut self, core: &LearnerCore) -> (f64, f64) {
+        let dt = self.at.elapsed().as_secs_f64();
+        if dt >= 2.0 {
+            self.ups = (core.agent().updates() - self.updates) as f64 / dt;
+            self.sps = (core.counters().env_steps - self.steps) as f64 / dt;
+            *self = Rates {
+                at: Instant::now(),
+                updates: core.agent().updates(),
+                steps: core.counters().env_steps,
+                ..*self
+            };
+        }
+        (self.ups, self.sps)
+    }
+}
+
+/// What the gRPC status is made from.
+struct GrpcView<'a> {
+    core: &'a LearnerCore,
+    report: &'a ServeReport,
+    actors: &'a [ActorSeen],
+    losses: &'a crate::core::EpochLosses,
+    version: u64,
+    run_id: u64,
+}
+
+fn fill_status(
+    s: &mut grpc::pb::Status,
+    v: &GrpcView<'_>,
+    state: grpc::pb::RunState,
+    ups: f64,
+    sps: f64,
+    started: Instant,
+) {
+    use grpc::pb;
+    let c = v.core.counters();
+    let cfg = v.core.config();
+    s.protocol_version = pb::ProtocolVersion::ProtocolVersion1 as i32;
+    s.run_id = format!("{:016x}", v.run_id);
+    s.task = cfg.task.to_string();
+    s.algorithm = cfg.agent.algo.to_string();
+    if s.state != pb::RunState::Stopping as i32 || state == pb::RunState::Done {
+        s.state = state as i32;
+    }
+    s.epoch = c.epoch as u32;
+    s.epochs = cfg.epochs as u32;
+    s.env_steps = c.env_steps;
+    s.episodes = c.episodes;
+    s.updates = v.core.agent().updates();
+    s.updates_per_s = ups;
+    s.env_steps_per_s = sps;
+    s.replay_transitions = v.core.buffer().transitions() as u64;
+    s.weight_version = v.version;
+    s.latest_success = v.report.last_success;
+    s.best_success = v.report.history.iter().map(|h| h.1).reduce(f64::max);
+    s.success_history = v
+        .report
+        .history
+        .iter()
+        .map(|&(epoch, success_rate)| pb::EpochSuccess {
+            epoch,
+            success_rate,
+        })
+        .collect();
+    s.recent_losses = Some(pb::Losses {
+        critic: v.losses.critic_loss,
+        actor: v.losses.actor_loss,
+        q_mean: v.losses.q_mean,
+        alpha: v.losses.alpha,
+    });
+    s.actors = v
+        .actors
+        .iter()
+        .map(|a| pb::ActorInfo {
+            id: a.id,
+            host: "localhost".into(),
+            transport: "iceoryx2".into(),
+            episodes: a.episodes,
+            last_seen_s: a.last_seen.elapsed().as_secs_f64(),
+            rejected: 0,
+            dropped: 0,
+        })
+        .collect();
+    s.rejected = v.report.refusals.rejected;
+    s.dropped = v.report.refusals.dropped;
+    s.uptime_s = started.elapsed().as_secs_f64();
 }
 
 /// Counts sequence gaps per actor as drops; a sequence that restarts from 0 is a restarted actor.
@@ -366,10 +553,14 @@ fn track_actor(actors: &mut Vec<ActorSeen>, rec: &EpisodeRecord, refusals: &mut 
                 refusals.dropped += rec.sequence - a.next_sequence;
             }
             a.next_sequence = rec.sequence + 1;
+            a.episodes += 1;
+            a.last_seen = Instant::now();
         }
         None => actors.push(ActorSeen {
             id: rec.actor_id,
             next_sequence: rec.sequence + 1,
+            episodes: 1,
+            last_seen: Instant::now(),
         }),
     }
 }
@@ -385,6 +576,7 @@ fn drain_evals(rx: &transport::ipc::Receiver, run_id: u64, report: &mut ServeRep
             Some(Ok(e)) if e.run_id == run_id => {
                 report.epochs = report.epochs.max(e.epoch as usize);
                 report.last_success = Some(e.success_rate);
+                report.history.push((e.epoch, e.success_rate));
             }
             Some(Ok(_)) => report.refusals.rejected += 1,
             Some(Err(e)) => {

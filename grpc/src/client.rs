@@ -1,0 +1,126 @@
+//! A small blocking client for `fetchrl status` and tests.
+
+use std::time::Duration;
+
+use tonic::metadata::MetadataValue;
+use tonic::transport::{Channel, Endpoint};
+
+use crate::pb;
+use crate::pb::training_client::TrainingClient;
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClientError {
+    #[error("cannot reach the learner at {addr}: {message}")]
+    Connect { addr: String, message: String },
+    #[error("{0}")]
+    Rpc(#[from] tonic::Status),
+    #[error("the learner speaks protocol {0}, this client speaks 1")]
+    Protocol(i32),
+    #[error("{0}")]
+    Runtime(String),
+}
+
+/// A connection to a learner's `Training` service.
+pub struct Client {
+    rt: tokio::runtime::Runtime,
+    inner: TrainingClient<tonic::service::interceptor::InterceptedService<Channel, Bearer>>,
+}
+
+#[derive(Clone)]
+pub struct Bearer(Option<MetadataValue<tonic::metadata::Ascii>>);
+
+impl tonic::service::Interceptor for Bearer {
+    fn call(&mut self, mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            req.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(req)
+    }
+}
+
+impl Client {
+    /// Connects to `addr` (`host:port` or a URL), sending `token` with every call if given.
+    pub fn connect(addr: &str, token: Option<&str>) -> Result<Client, ClientError> {
+        let url = if addr.contains("://") {
+            addr.to_string()
+        } else {
+            format!("http://{addr}")
+        };
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| ClientError::Runtime(e.to_string()))?;
+        let cerr = |e: &dyn std::fmt::Display| ClientError::Connect {
+            addr: url.clone(),
+            message: e.to_string(),
+        };
+        let endpoint = Endpoint::from_shared(url.clone())
+            .map_err(|e| cerr(&e))?
+            .connect_timeout(Duration::from_secs(5));
+        let channel = rt.block_on(endpoint.connect()).map_err(|e| cerr(&e))?;
+        let bearer = match token {
+            Some(t) => Some(
+                format!("Bearer {t}")
+                    .parse()
+                    .map_err(|_| ClientError::Runtime("the token is not valid ASCII".into()))?,
+            ),
+            None => None,
+        };
+        let inner = TrainingClient::with_interceptor(channel, Bearer(bearer));
+        Ok(Client { rt, inner })
+    }
+
+    pub fn status(&mut self) -> Result<pb::Status, ClientError> {
+        let s = self
+            .rt
+            .block_on(self.inner.get_status(pb::GetStatusRequest {}))?
+            .into_inner();
+        check_protocol(&s)?;
+        Ok(s)
+    }
+
+    /// Calls `f` with each status of a watch until it returns false or the run ends.
+    pub fn watch(
+        &mut self,
+        interval_ms: u32,
+        mut f: impl FnMut(&pb::Status) -> bool,
+    ) -> Result<(), ClientError> {
+        let Client { rt, inner } = self;
+        rt.block_on(async {
+            let mut stream = inner
+                .watch_status(pb::WatchStatusRequest { interval_ms })
+                .await?
+                .into_inner();
+            while let Some(s) = stream.message().await? {
+                check_protocol(&s)?;
+                if !f(&s) || s.state == pb::RunState::Done as i32 {
+                    break;
+                }
+            }
+            Ok(())
+        })
+    }
+
+    pub fn save_checkpoint(&mut self) -> Result<pb::SaveCheckpointReply, ClientError> {
+        Ok(self
+            .rt
+            .block_on(self.inner.save_checkpoint(pb::SaveCheckpointRequest {}))?
+            .into_inner())
+    }
+
+    pub fn stop(&mut self) -> Result<bool, ClientError> {
+        Ok(self
+            .rt
+            .block_on(self.inner.stop(pb::StopRequest {}))?
+            .into_inner()
+            .stopping)
+    }
+}
+
+fn check_protocol(s: &pb::Status) -> Result<(), ClientError> {
+    if s.protocol_version != pb::ProtocolVersion::ProtocolVersion1 as i32 {
+        return Err(ClientError::Protocol(s.protocol_version));
+    }
+    Ok(())
+}

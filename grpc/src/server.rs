@@ -1,0 +1,303 @@
+//! The learner's gRPC server: `Training` (status, watch, checkpoint, stop), gRPC health and server
+//! reflection, behind a shared-token check. It runs on its own tokio runtime thread; the learner's
+//! synchronous loop publishes snapshots into it and polls the control commands it queues.
+
+use std::net::SocketAddr;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::Duration;
+
+use tokio::sync::oneshot;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status as RpcStatus};
+
+use crate::pb;
+use crate::pb::training_server::{Training, TrainingServer};
+
+/// Largest request the server decodes: every request here is tiny, so anything bigger is refused
+/// before it is allocated.
+pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
+
+/// What the learner is asked to do.
+#[derive(Debug)]
+pub enum Control {
+    /// Save a checkpoint now and reply with where (or why not).
+    Save(oneshot::Sender<Result<pb::SaveCheckpointReply, String>>),
+    /// Stop gracefully.
+    Stop,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServerError {
+    #[error(
+        "refusing to serve gRPC on {0} without a token: any non-loopback address requires one \
+         (FETCHRL_TOKEN or --token-file)"
+    )]
+    PublicWithoutToken(SocketAddr),
+    #[error(
+        "cannot bind gRPC on {addr}: {source} (choose another with --set grpc.bind=HOST:PORT)"
+    )]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("cannot start the gRPC runtime: {0}")]
+    Runtime(std::io::Error),
+}
+
+struct Shared {
+    status: Mutex<pb::Status>,
+    control: Mutex<mpsc::Sender<Control>>,
+    unauthenticated: AtomicU64,
+}
+
+/// A running server; dropping it shuts it down.
+pub struct StatusServer {
+    shared: Arc<Shared>,
+    addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl StatusServer {
+    /// Binds `bind` and serves until dropped. Returns the server and the control commands.
+    pub fn start(
+        bind: SocketAddr,
+        token: Option<String>,
+    ) -> Result<(StatusServer, mpsc::Receiver<Control>), ServerError> {
+        if !bind.ip().is_loopback() && token.is_none() {
+            return Err(ServerError::PublicWithoutToken(bind));
+        }
+        let (ctl_tx, ctl_rx) = mpsc::channel();
+        let shared = Arc::new(Shared {
+            status: Mutex::new(pb::Status::default()),
+            control: Mutex::new(ctl_tx),
+            unauthenticated: AtomicU64::new(0),
+        });
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("grpc")
+            .enable_all()
+            .build()
+            .map_err(ServerError::Runtime)?;
+        let listener = rt
+            .block_on(tokio::net::TcpListener::bind(bind))
+            .map_err(|source| ServerError::Bind { addr: bind, source })?;
+        let addr = listener
+            .local_addr()
+            .map_err(|source| ServerError::Bind { addr: bind, source })?;
+        let (stop_tx, stop_rx) = oneshot::channel::<()>();
+        let svc = TrainingService {
+            shared: shared.clone(),
+        };
+        let check = TokenCheck {
+            token: token.map(Arc::from),
+            shared: shared.clone(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("grpc-server".into())
+            .spawn(move || {
+                rt.block_on(async move {
+                    let (reporter, health) = tonic_health::server::health_reporter();
+                    reporter
+                        .set_serving::<TrainingServer<TrainingService>>()
+                        .await;
+                    let reflection = tonic_reflection::server::Builder::configure()
+                        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+                        .build_v1()
+                        .expect("the embedded descriptor set is valid");
+                    let training =
+                        TrainingServer::new(svc).max_decoding_message_size(MAX_REQUEST_BYTES);
+                    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+                    let _ = tonic::transport::Server::builder()
+                        .add_service(tonic::service::interceptor::InterceptedService::new(
+                            training,
+                            check.clone(),
+                        ))
+                        .add_service(tonic::service::interceptor::InterceptedService::new(
+                            health,
+                            check.clone(),
+                        ))
+                        .add_service(tonic::service::interceptor::InterceptedService::new(
+                            reflection, check,
+                        ))
+                        .serve_with_incoming_shutdown(incoming, async {
+                            let _ = stop_rx.await;
+                        })
+                        .await;
+                });
+            })
+            .map_err(ServerError::Runtime)?;
+        Ok((
+            StatusServer {
+                shared,
+                addr,
+                stop: Some(stop_tx),
+                thread: Some(thread),
+            },
+            ctl_rx,
+        ))
+    }
+
+    /// The bound address (the real port when bound to port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Replaces parts of the published status.
+    pub fn update(&self, f: impl FnOnce(&mut pb::Status)) {
+        let mut s = self.shared.status.lock().unwrap_or_else(|p| p.into_inner());
+        f(&mut s);
+        s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+    }
+
+    /// Calls refused for a missing or wrong token.
+    pub fn unauthenticated(&self) -> u64 {
+        self.shared.unauthenticated.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for StatusServer {
+    fn drop(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// `authorization: Bearer <token>` on every call when a token is set.
+#[derive(Clone)]
+struct TokenCheck {
+    token: Option<Arc<str>>,
+    shared: Arc<Shared>,
+}
+
+impl tonic::service::Interceptor for TokenCheck {
+    fn call(&mut self, req: Request<()>) -> Result<Request<()>, RpcStatus> {
+        let Some(want) = self.token.as_deref() else {
+            return Ok(req);
+        };
+        let got = req
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        match got {
+            Some(t) if constant_time_eq(t.as_bytes(), want.as_bytes()) => Ok(req),
+            _ => {
+                self.shared.unauthenticated.fetch_add(1, Ordering::Relaxed);
+                Err(RpcStatus::unauthenticated("missing or wrong token"))
+            }
+        }
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+struct TrainingService {
+    shared: Arc<Shared>,
+}
+
+impl TrainingService {
+    fn snapshot(&self) -> pb::Status {
+        let mut s = self
+            .shared
+            .status
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+        s
+    }
+    fn send(&self, c: Control) -> Result<(), RpcStatus> {
+        self.shared
+            .control
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .send(c)
+            .map_err(|_| RpcStatus::failed_precondition("the learner is no longer running"))
+    }
+}
+
+type StatusStream = Pin<Box<dyn Stream<Item = Result<pb::Status, RpcStatus>> + Send>>;
+
+#[tonic::async_trait]
+impl Training for TrainingService {
+    async fn get_status(
+        &self,
+        _: Request<pb::GetStatusRequest>,
+    ) -> Result<Response<pb::Status>, RpcStatus> {
+        Ok(Response::new(self.snapshot()))
+    }
+
+    type WatchStatusStream = StatusStream;
+
+    async fn watch_status(
+        &self,
+        req: Request<pb::WatchStatusRequest>,
+    ) -> Result<Response<StatusStream>, RpcStatus> {
+        let ms = match req.into_inner().interval_ms {
+            0 => 1000,
+            n => n.clamp(100, 60_000),
+        };
+        let shared = self.shared.clone();
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(u64::from(ms)));
+            loop {
+                tick.tick().await;
+                let s = TrainingService {
+                    shared: shared.clone(),
+                }
+                .snapshot();
+                let done = s.state == pb::RunState::Done as i32;
+                if tx.send(Ok(s)).await.is_err() || done {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+
+    async fn save_checkpoint(
+        &self,
+        _: Request<pb::SaveCheckpointRequest>,
+    ) -> Result<Response<pb::SaveCheckpointReply>, RpcStatus> {
+        let (tx, rx) = oneshot::channel();
+        self.send(Control::Save(tx))?;
+        match tokio::time::timeout(Duration::from_secs(120), rx).await {
+            Ok(Ok(Ok(reply))) => Ok(Response::new(reply)),
+            Ok(Ok(Err(e))) => Err(RpcStatus::internal(e)),
+            Ok(Err(_)) => Err(RpcStatus::failed_precondition(
+                "the learner stopped before saving",
+            )),
+            Err(_) => Err(RpcStatus::deadline_exceeded(
+                "the learner did not save within 120 s",
+            )),
+        }
+    }
+
+    async fn stop(
+        &self,
+        _: Request<pb::StopRequest>,
+    ) -> Result<Response<pb::StopReply>, RpcStatus> {
+        let state = self.snapshot().state;
+        let already = state == pb::RunState::Stopping as i32 || state == pb::RunState::Done as i32;
+        if !already {
+            self.send(Control::Stop)?;
+        }
+        Ok(Response::new(pb::StopReply { stopping: !already }))
+    }
+}

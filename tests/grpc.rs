@@ -1,0 +1,189 @@
+//! The learner's gRPC face from separate processes: `fetchrl status` during a run, checkpoint and
+//! graceful stop, and the token check.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use fetchrl_tests::{fetchrl_bin, run_dir, write_config, Proc};
+
+const TINY: &[&str] = &[
+    "episodes_per_epoch=6",
+    "updates_per_episode=10",
+    "eval_episodes=3",
+    "agent.batch_size=64",
+    "agent.hidden=[64, 64]",
+    "agent.threads=1",
+    "grpc.bind=127.0.0.1:0",
+    "epochs=500",
+];
+
+fn status(dir: &Path, extra: &[&str], token: Option<&str>) -> std::process::Output {
+    let mut cmd = Command::new(fetchrl_bin());
+    cmd.args(["status", "--run-dir", dir.to_str().unwrap()])
+        .args(extra)
+        .env_remove("FETCHRL_TOKEN");
+    if let Some(t) = token {
+        cmd.env("FETCHRL_TOKEN", t);
+    }
+    cmd.output().expect("run fetchrl status")
+}
+
+fn wait_for_addr(dir: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !dir.join("grpc.addr").is_file() {
+        assert!(
+            Instant::now() < deadline,
+            "the learner never wrote grpc.addr"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn json_status(dir: &Path, token: Option<&str>) -> serde_json::Value {
+    let out = status(dir, &["--json"], token);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("json")
+}
+
+#[test]
+fn status_checkpoint_and_stop_from_another_process() {
+    let dir = run_dir("grpc-status");
+    write_config(&dir, "reach", "ddpg", TINY);
+    let d = dir.to_str().unwrap();
+    let mut learner = Proc::spawn(&["learner", "--run-dir", d], dir.join("learner.log"));
+    let mut evaluator = Proc::spawn(&["evaluator", "--run-dir", d], dir.join("evaluator.log"));
+    let mut actor = Proc::spawn(
+        &["actor", "--run-dir", d, "--actor-id", "7"],
+        dir.join("actor.log"),
+    );
+    wait_for_addr(&dir);
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let s = loop {
+        let s = json_status(&dir, None);
+        if s["epoch"].as_u64().unwrap_or(0) >= 2
+            && !s["success_history"].as_array().unwrap().is_empty()
+        {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "no progress: {s}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(s["state"], "training");
+    assert_eq!(s["task"], "reach");
+    assert_eq!(s["algorithm"], "ddpg");
+    assert_eq!(s["protocol_version"], 1);
+    assert!(s["updates"].as_u64().unwrap() >= 120, "{s}");
+    let actors = s["actors"].as_array().unwrap();
+    assert_eq!(actors.len(), 1, "{s}");
+    assert_eq!(actors[0]["id"], 7);
+    assert_eq!(actors[0]["transport"], "iceoryx2");
+    assert!(actors[0]["episodes"].as_u64().unwrap() >= 12);
+    // The table form names the same run.
+    let table = status(&dir, &[], None);
+    assert!(String::from_utf8_lossy(&table.stdout).contains(s["run_id"].as_str().unwrap()));
+
+    let ck = status(&dir, &["--checkpoint"], None);
+    assert!(
+        ck.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ck.stderr)
+    );
+    assert!(dir.join("checkpoint/state.safetensors").is_file());
+
+    let stop = status(&dir, &["--stop"], None);
+    assert!(
+        stop.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stop.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&stop.stdout).trim(), "stopping");
+    for (p, name) in [
+        (&mut learner, "learner"),
+        (&mut evaluator, "evaluator"),
+        (&mut actor, "actor"),
+    ] {
+        let st = p
+            .wait_for(Duration::from_secs(30))
+            .unwrap_or_else(|| panic!("{name} did not exit after Stop"));
+        assert!(st.success(), "{name}: {}", p.output());
+    }
+    assert!(learner.output().contains("stop requested over gRPC"));
+}
+
+#[test]
+fn missing_and_wrong_tokens_are_refused_and_counted() {
+    let dir = run_dir("grpc-token");
+    write_config(&dir, "reach", "ddpg", TINY);
+    let d = dir.to_str().unwrap();
+    let token_file = dir.join("token");
+    std::fs::write(&token_file, "s3cret-token\n").unwrap();
+    // The learner takes its token from the environment.
+    let learner = {
+        let f = std::fs::File::create(dir.join("learner.log")).unwrap();
+        Command::new(fetchrl_bin())
+            .args(["learner", "--run-dir", d])
+            .env("FETCHRL_TOKEN", "s3cret-token")
+            .stdout(f.try_clone().unwrap())
+            .stderr(f)
+            .spawn()
+            .unwrap()
+    };
+    let mut learner = Proc {
+        child: learner,
+        log: dir.join("learner.log"),
+    };
+    wait_for_addr(&dir);
+    for token in [None, Some("wrong")] {
+        let out = status(&dir, &["--json"], token);
+        assert!(!out.status.success(), "token {token:?} must be refused");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("missing or wrong token") || err.contains("Unauthenticated"),
+            "{err}"
+        );
+    }
+    let out = status(
+        &dir,
+        &["--json", "--token-file", token_file.to_str().unwrap()],
+        None,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["unauthenticated"], 2, "{s}");
+    assert_eq!(s["episodes"], 0, "no data accepted without an actor");
+    learner.signal(libc::SIGTERM);
+    assert!(
+        learner
+            .wait_for(Duration::from_secs(20))
+            .expect("exit")
+            .success(),
+        "{}",
+        learner.output()
+    );
+}
+
+#[test]
+fn a_public_bind_without_a_token_is_refused_at_start() {
+    let dir = run_dir("grpc-public");
+    let mut sets = TINY.to_vec();
+    sets.retain(|s| !s.starts_with("grpc.bind"));
+    sets.push("grpc.bind=0.0.0.0:0");
+    write_config(&dir, "reach", "ddpg", &sets);
+    let out = Command::new(fetchrl_bin())
+        .args(["learner", "--run-dir", dir.to_str().unwrap()])
+        .env_remove("FETCHRL_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("without a token"), "{err}");
+}
