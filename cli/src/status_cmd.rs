@@ -114,7 +114,7 @@ fn state_name(s: i32) -> &'static str {
 }
 
 pub fn to_json(s: &pb::Status) -> serde_json::Value {
-    let l = s.recent_losses.clone().unwrap_or_default();
+    let l = s.recent_losses.unwrap_or_default();
     serde_json::json!({
         "protocol_version": s.protocol_version,
         "run_id": s.run_id,
@@ -147,7 +147,7 @@ pub fn to_json(s: &pb::Status) -> serde_json::Value {
 
 fn table(s: &pb::Status) -> String {
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
-    let l = s.recent_losses.clone().unwrap_or_default();
+    let l = s.recent_losses.unwrap_or_default();
     let mut out = format!(
         "run {}  {} / {}  {}  epoch {}/{}  up {:.0} s\n\
          env steps {:>10}  episodes {:>7}  updates {:>9}  replay {:>8}  weights v{}\n\
