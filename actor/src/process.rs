@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use replay::{EpisodeShape, Normalizers, ReplayConfig};
 use transport::wire::{EpisodeRecord, WeightsRecord};
-use transport::{Ipc, IpcConfig, TransportError};
+use transport::{ActorLink, TransportError};
 
 use crate::rollout::run_episode;
 use crate::weights::{apply, policy_from};
@@ -18,7 +18,8 @@ use crate::weights::{apply, policy_from};
 /// What an actor needs to know about its run.
 #[derive(Debug, Clone)]
 pub struct ActorOptions {
-    pub ipc: IpcConfig,
+    /// Stamped on every episode so a learner refuses another run's data.
+    pub run_id: u64,
     pub actor_id: u32,
     pub task: Task,
     pub reward_type: RewardType,
@@ -52,6 +53,7 @@ pub struct ActorReport {
 
 /// Runs until `shutdown` is set or the learner's weights say stop.
 pub fn run(
+    link: &mut dyn ActorLink,
     opts: &ActorOptions,
     assets: &Assets,
     shutdown: Arc<AtomicBool>,
@@ -65,9 +67,6 @@ pub fn run(
     let mut envs: Vec<FetchEnv> = (0..opts.envs.max(1))
         .map(|_| FetchEnv::with_reward(opts.task, assets, opts.reward_type))
         .collect::<Result<_, _>>()?;
-    let ipc = Ipc::open(&format!("actor-{}", opts.actor_id), opts.ipc)?;
-    let weights_rx = ipc.weights_subscriber()?;
-    let episodes_tx = ipc.episode_sender(shutdown.clone())?;
 
     // The first weights, however long the learner takes to start.
     let mut record = WeightsRecord::default();
@@ -77,7 +76,7 @@ pub fn run(
             return Ok(ActorReport::default());
         }
         let mut err = None;
-        weights_rx.receive_latest(|b| match record.decode_into(b) {
+        link.poll_weights(&mut |b| match record.decode_into(b) {
             Ok(()) => have = true,
             Err(e) => err = Some(e.to_string()),
         })?;
@@ -105,7 +104,7 @@ pub fn run(
     let mut rng = Pcg64::seed_from_u64(opts.seed);
     let mut input = vec![0.0f32; norm.input_dim()];
     let mut out = EpisodeRecord {
-        run_id: opts.ipc.run_id,
+        run_id: opts.run_id,
         actor_id: opts.actor_id,
         ..Default::default()
     };
@@ -131,15 +130,18 @@ pub fn run(
             out.weight_version = version;
             out.sequence = report.episodes;
             out.encode(opts.task, &shape, &mut bytes);
-            match episodes_tx.send(&bytes) {
+            match link.send_episode(out.sequence, &bytes) {
                 Ok(()) => report.episodes += 1,
-                Err(TransportError::Shutdown) => break 'run,
+                Err(TransportError::Shutdown) => {
+                    report.run_finished = !shutdown.load(Ordering::Relaxed);
+                    break 'run;
+                }
                 Err(e) => return Err(e.into()),
             }
             // New weights are picked up between episodes.
             let mut stop = false;
             let mut bad = None;
-            weights_rx.receive_latest(|b| match record.decode_into(b) {
+            link.poll_weights(&mut |b| match record.decode_into(b) {
                 Ok(()) if record.version > version => {
                     stop = record.stop;
                     match apply(&record, &mut policy, &mut norm) {
@@ -162,6 +164,6 @@ pub fn run(
             }
         }
     }
-    report.throttled_ms = episodes_tx.throttled_ms();
+    report.throttled_ms = link.throttled_ms();
     Ok(report)
 }

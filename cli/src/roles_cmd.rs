@@ -59,6 +59,13 @@ pub struct ActorArgs {
     /// Environments stepped by this process.
     #[arg(long, default_value_t = 1)]
     pub envs: usize,
+    /// Reach the learner over gRPC at this URL (e.g. http://10.0.0.5:50051) instead of iceoryx2
+    /// shared memory on this host.
+    #[arg(long, env = "FETCHRL_LEARNER")]
+    pub learner: Option<String>,
+    /// File with the shared token for a gRPC learner (else FETCHRL_TOKEN).
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -119,7 +126,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     let assets = Assets::locate()?;
     let actor_id = args.actor_id.unwrap_or_else(std::process::id);
     let opts = actor::ActorOptions {
-        ipc: ipc_config(&cfg, run_id),
+        run_id,
         actor_id,
         task: cfg.task,
         reward_type: cfg.reward_type,
@@ -129,7 +136,38 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         random_eps: cfg.agent.random_eps,
         replay: cfg.replay.clone(),
     };
-    let report = actor::run(&opts, &assets, shutdown)?;
+    let mut link: Box<dyn transport::ActorLink> = match &args.learner {
+        Some(url) => {
+            let token = match &args.token_file {
+                Some(p) => Some(
+                    std::fs::read_to_string(p)
+                        .with_context(|| format!("reading {}", p.display()))?
+                        .trim()
+                        .to_string(),
+                ),
+                None => std::env::var("FETCHRL_TOKEN")
+                    .ok()
+                    .filter(|t| !t.is_empty()),
+            };
+            Box::new(grpc::GrpcLink::new(
+                url,
+                token.as_deref(),
+                actor_id,
+                shutdown.clone(),
+            )?)
+        }
+        None => Box::new(transport::IpcLink::open(
+            &format!("actor-{actor_id}"),
+            ipc_config(&cfg, run_id),
+            shutdown.clone(),
+        )?),
+    };
+    eprintln!("actor {actor_id}: over {}", link.name());
+    let report = actor::run(link.as_mut(), &opts, &assets, shutdown)?;
+    let extra = link.describe();
+    if !extra.is_empty() {
+        eprintln!("actor {actor_id}: {} link: {extra}", link.name());
+    }
     eprintln!(
         "actor {actor_id}: {} episodes, {} weight updates, waited {} ms on a full learner queue{}",
         report.episodes,

@@ -3,6 +3,8 @@
 //! and a blocking client for `fetchrl status`.
 
 pub mod client;
+pub mod link;
+pub mod remote;
 pub mod server;
 
 /// Generated from proto/fetchrl.proto.
@@ -14,4 +16,6 @@ pub mod pb {
 }
 
 pub use client::{Client, ClientError};
-pub use server::{Control, ServerError, StatusServer};
+pub use link::GrpcLink;
+pub use remote::RemoteEpisode;
+pub use server::{Control, RemoteOptions, ServerError, StatusServer};

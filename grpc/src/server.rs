@@ -47,6 +47,15 @@ pub enum ServerError {
     Runtime(std::io::Error),
 }
 
+/// Sizing of the remote-actor transport.
+#[derive(Debug, Clone, Copy)]
+pub struct RemoteOptions {
+    /// Remote episodes queued for the learner before streams stop being read.
+    pub queue: usize,
+    /// Largest episode record (bytes) accepted.
+    pub max_record: usize,
+}
+
 struct Shared {
     status: Mutex<pb::Status>,
     control: Mutex<mpsc::Sender<Control>>,
@@ -57,6 +66,8 @@ struct Shared {
 pub struct StatusServer {
     shared: Arc<Shared>,
     addr: SocketAddr,
+    remote: Option<tokio::sync::mpsc::Receiver<crate::remote::RemoteEpisode>>,
+    weights: tokio::sync::watch::Sender<Option<Arc<pb::WeightsMessage>>>,
     stop: Option<oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -66,6 +77,7 @@ impl StatusServer {
     pub fn start(
         bind: SocketAddr,
         token: Option<String>,
+        remote: RemoteOptions,
     ) -> Result<(StatusServer, mpsc::Receiver<Control>), ServerError> {
         if !bind.ip().is_loopback() && token.is_none() {
             return Err(ServerError::PublicWithoutToken(bind));
@@ -92,6 +104,13 @@ impl StatusServer {
         let svc = TrainingService {
             shared: shared.clone(),
         };
+        let (episodes_tx, episodes_rx) = tokio::sync::mpsc::channel(remote.queue.max(1));
+        let (weights_tx, weights_rx) = tokio::sync::watch::channel(None);
+        let transport = crate::remote::TransportService {
+            episodes: episodes_tx,
+            weights: weights_rx,
+            max_record: remote.max_record,
+        };
         let check = TokenCheck {
             token: token.map(Arc::from),
             shared: shared.clone(),
@@ -110,10 +129,16 @@ impl StatusServer {
                         .expect("the embedded descriptor set is valid");
                     let training =
                         TrainingServer::new(svc).max_decoding_message_size(MAX_REQUEST_BYTES);
+                    let transport = crate::pb::transport_server::TransportServer::new(transport)
+                        .max_decoding_message_size(remote.max_record + 1024);
                     let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
                     let _ = tonic::transport::Server::builder()
                         .add_service(tonic::service::interceptor::InterceptedService::new(
                             training,
+                            check.clone(),
+                        ))
+                        .add_service(tonic::service::interceptor::InterceptedService::new(
+                            transport,
                             check.clone(),
                         ))
                         .add_service(tonic::service::interceptor::InterceptedService::new(
@@ -134,6 +159,8 @@ impl StatusServer {
             StatusServer {
                 shared,
                 addr,
+                remote: Some(episodes_rx),
+                weights: weights_tx,
                 stop: Some(stop_tx),
                 thread: Some(thread),
             },
@@ -151,6 +178,21 @@ impl StatusServer {
         let mut s = self.shared.status.lock().unwrap_or_else(|p| p.into_inner());
         f(&mut s);
         s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+    }
+
+    /// The queue of remote actors' episodes (taken once, by the learner loop).
+    pub fn take_remote(
+        &mut self,
+    ) -> Option<tokio::sync::mpsc::Receiver<crate::remote::RemoteEpisode>> {
+        self.remote.take()
+    }
+
+    /// Makes `record` (encoded weights) the current version for remote subscribers.
+    pub fn publish_weights(&self, version: u64, record: &[u8]) {
+        let _ = self.weights.send(Some(Arc::new(pb::WeightsMessage {
+            version,
+            record: record.to_vec(),
+        })));
     }
 
     /// Calls refused for a missing or wrong token.

@@ -52,12 +52,22 @@ pub struct ServeReport {
 }
 
 /// The learner's view of one actor, for drop detection.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct ActorSeen {
     id: u32,
+    /// 0 for shared-memory actors; random per process for gRPC actors.
+    incarnation: u64,
+    transport: &'static str,
+    host: String,
     next_sequence: u64,
     episodes: u64,
     last_seen: Instant,
+}
+
+/// Where an episode came from.
+enum Source {
+    Ipc,
+    Remote(grpc::RemoteEpisode),
 }
 
 fn weights_record(
@@ -174,7 +184,8 @@ pub fn serve(
     let shape = *core.shape();
     let run_id = opts.ipc.run_id;
     let started = Instant::now();
-    let grpc = start_grpc(&cfg, &opts.run_dir)?;
+    let mut grpc = start_grpc(&cfg, &opts.run_dir, &shape)?;
+    let mut remote_rx = grpc.as_mut().and_then(|(server, _)| server.take_remote());
     let mut rates = Rates::new(&core);
     let mut last_losses = crate::core::EpochLosses::default();
     let mut stopping = false;
@@ -201,6 +212,9 @@ pub fn serve(
      -> Result<(), Error> {
         weights_record(core, run_id, version, epoch, stop, stats, record);
         record.encode(bytes);
+        if let Some((server, _)) = &grpc {
+            server.publish_weights(version, bytes);
+        }
         weights_tx.publish(bytes).map_err(ipc_err)
     };
     publish(
@@ -236,31 +250,64 @@ pub fn serve(
                 )?;
             }
         } else {
-            // Ingest the next queued episode, if any.
-            let mut outcome: Option<Result<(), String>> = None;
+            // Ingest the next queued episode, if any: shared memory first, then remote actors.
+            let mut outcome: Option<(Result<(), String>, Source)> = None;
             episodes_rx
                 .receive(|b| {
-                    outcome = Some(
+                    outcome = Some((
                         incoming
                             .decode_into(b, cfg.task, &shape)
                             .map_err(|e| e.to_string()),
-                    )
+                        Source::Ipc,
+                    ))
                 })
                 .map_err(ipc_err)?;
-            if let Some(result) = outcome {
+            if outcome.is_none() {
+                if let Some(ep) = remote_rx.as_mut().and_then(|rx| rx.try_recv().ok()) {
+                    let r = incoming
+                        .decode_into(&ep.record, cfg.task, &shape)
+                        .map_err(|e| e.to_string());
+                    outcome = Some((r, Source::Remote(ep)));
+                }
+            }
+            if let Some((result, source)) = outcome {
                 busy = true;
-                match result
-                    .and_then(|()| core.ingest(&incoming.episode).map_err(|e| e.to_string()))
-                {
+                let (transport_name, incarnation, host) = match &source {
+                    Source::Ipc => ("iceoryx2", 0, "localhost".to_string()),
+                    Source::Remote(ep) => ("grpc", ep.incarnation, ep.host.clone()),
+                };
+                let fresh = result.is_err()
+                    || track_actor(
+                        &mut actors,
+                        incoming.actor_id,
+                        incarnation,
+                        transport_name,
+                        &host,
+                        incoming.sequence,
+                        &mut report.refusals,
+                    );
+                let result = if fresh {
+                    result.and_then(|()| core.ingest(&incoming.episode).map_err(|e| e.to_string()))
+                } else {
+                    Err(String::new()) // a duplicate: acknowledged, not stored
+                };
+                if let Source::Remote(ep) = &source {
+                    match &result {
+                        Ok(()) => ep.reply(true, ""),
+                        Err(r) if r.is_empty() => ep.reply(true, ""),
+                        Err(r) => ep.reply(false, r),
+                    }
+                }
+                match result {
+                    Err(reason) if reason.is_empty() => {}
                     Err(reason) => {
                         report.refusals.rejected += 1;
                         eprintln!(
-                            "learner: refused an episode from actor {}: {reason}",
+                            "learner: refused an episode from actor {} ({transport_name}): {reason}",
                             incoming.actor_id
                         );
                     }
                     Ok(()) => {
-                        track_actor(&mut actors, &incoming, &mut report.refusals);
                         let c = core.counters();
                         if c.episodes.is_multiple_of(cfg.episodes_per_epoch as u64) {
                             // The epoch's updates are owed but not yet done: finish them first, so
@@ -417,6 +464,7 @@ pub fn serve(
 fn start_grpc(
     cfg: &TrainConfig,
     run_dir: &std::path::Path,
+    shape: &replay::EpisodeShape,
 ) -> Result<Option<(grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>)>, Error> {
     if !cfg.grpc.enabled {
         return Ok(None);
@@ -426,8 +474,15 @@ fn start_grpc(
             Error::Config(format!("grpc.bind = {:?} is not HOST:PORT", cfg.grpc.bind))
         })?;
     let token = cfg.grpc.token()?;
-    let (server, control) =
-        grpc::StatusServer::start(bind, token).map_err(|e| Error::Config(e.to_string()))?;
+    let (server, control) = grpc::StatusServer::start(
+        bind,
+        token,
+        grpc::RemoteOptions {
+            queue: cfg.transport.episode_queue,
+            max_record: transport::wire::episode_len(shape),
+        },
+    )
+    .map_err(|e| Error::Config(e.to_string()))?;
     let addr = server.local_addr();
     let path = run_dir.join("grpc.addr");
     std::fs::write(&path, format!("{addr}\n")).map_err(|source| Error::Io {
@@ -532,8 +587,8 @@ fn fill_status(
         .iter()
         .map(|a| pb::ActorInfo {
             id: a.id,
-            host: "localhost".into(),
-            transport: "iceoryx2".into(),
+            host: a.host.clone(),
+            transport: a.transport.into(),
             episodes: a.episodes,
             last_seen_s: a.last_seen.elapsed().as_secs_f64(),
             rejected: 0,
@@ -545,23 +600,51 @@ fn fill_status(
     s.uptime_s = started.elapsed().as_secs_f64();
 }
 
-/// Counts sequence gaps per actor as drops; a sequence that restarts from 0 is a restarted actor.
-fn track_actor(actors: &mut Vec<ActorSeen>, rec: &EpisodeRecord, refusals: &mut Refusals) {
-    match actors.iter_mut().find(|a| a.id == rec.actor_id) {
+/// Counts sequence gaps per actor as drops and returns false for a duplicate (a gRPC actor
+/// resending after a reconnect what was already stored). A shared-memory actor whose sequence
+/// restarts is a restarted process, not a duplicate.
+fn track_actor(
+    actors: &mut Vec<ActorSeen>,
+    id: u32,
+    incarnation: u64,
+    transport: &'static str,
+    host: &str,
+    sequence: u64,
+    refusals: &mut Refusals,
+) -> bool {
+    match actors
+        .iter_mut()
+        .find(|a| a.id == id && a.transport == transport)
+    {
+        Some(a)
+            if a.incarnation == incarnation
+                && transport == "grpc"
+                && sequence < a.next_sequence =>
+        {
+            false
+        }
         Some(a) => {
-            if rec.sequence > a.next_sequence {
-                refusals.dropped += rec.sequence - a.next_sequence;
+            if a.incarnation == incarnation && sequence > a.next_sequence {
+                refusals.dropped += sequence - a.next_sequence;
             }
-            a.next_sequence = rec.sequence + 1;
+            a.incarnation = incarnation;
+            a.next_sequence = sequence + 1;
             a.episodes += 1;
             a.last_seen = Instant::now();
+            true
         }
-        None => actors.push(ActorSeen {
-            id: rec.actor_id,
-            next_sequence: rec.sequence + 1,
-            episodes: 1,
-            last_seen: Instant::now(),
-        }),
+        None => {
+            actors.push(ActorSeen {
+                id,
+                incarnation,
+                transport,
+                host: host.to_string(),
+                next_sequence: sequence + 1,
+                episodes: 1,
+                last_seen: Instant::now(),
+            });
+            true
+        }
     }
 }
 

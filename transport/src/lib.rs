@@ -3,9 +3,11 @@
 //! way: episodes from actors to the learner, weights from the learner to actors and the evaluator.
 
 pub mod ipc;
+pub mod link;
 pub mod wire;
 
 pub use ipc::{Ipc, IpcConfig, TransportError};
+pub use link::{ActorLink, IpcLink};
 pub use wire::{
     EpisodeRecord, EpochStats, EvalRecord, RunState, StatusRecord, WeightsRecord, WireError,
 };

@@ -333,6 +333,11 @@ pub struct WeightsRecord {
 }
 
 impl WeightsRecord {
+    /// Whether an encoded weights record carries the stop flag, without decoding it.
+    pub fn peek_stop(bytes: &[u8]) -> bool {
+        bytes.len() > 7 && bytes[..4] == WEIGHTS_MAGIC && bytes[7] != 0
+    }
+
     pub fn encode(&self, out: &mut Vec<u8>) {
         out.clear();
         let mut w = Writer(out);

@@ -1,0 +1,284 @@
+//! The gRPC link of an actor on another host: episodes over one bidirectional stream with a window
+//! of unacknowledged records (resent after a reconnect; the learner drops duplicates), weights from
+//! a server stream kept in a last-value slot by a background task that reconnects by itself.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+use tonic::transport::{Channel, Endpoint};
+use transport::{ActorLink, TransportError};
+
+use crate::client::Bearer;
+use crate::pb;
+use crate::pb::transport_client::TransportClient;
+
+type Client = TransportClient<tonic::service::interceptor::InterceptedService<Channel, Bearer>>;
+
+fn terr(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> TransportError {
+    move |e| TransportError::Ipc {
+        what,
+        message: e.to_string(),
+    }
+}
+
+struct Stream {
+    tx: mpsc::Sender<pb::EpisodeMessage>,
+    acks: tonic::Streaming<pb::EpisodeAck>,
+}
+
+pub struct GrpcLink {
+    /// Always Some until drop, which shuts it down without waiting on the reconnect loop.
+    rt: Option<tokio::runtime::Runtime>,
+    endpoint: Endpoint,
+    bearer: Bearer,
+    actor_id: u32,
+    incarnation: u64,
+    host: String,
+    /// Sent but not yet acknowledged, oldest first.
+    pending: VecDeque<(u64, Vec<u8>)>,
+    window: usize,
+    stream: Option<Stream>,
+    weights: Arc<Mutex<Option<(u64, Vec<u8>)>>>,
+    seen_version: u64,
+    shutdown: Arc<AtomicBool>,
+    waited: Duration,
+    /// Episodes the learner refused (malformed): not resent.
+    pub refused: u64,
+    pub reconnects: u64,
+}
+
+impl GrpcLink {
+    /// Prepares a link to `url` (`http://host:port`); connections are made (and remade) lazily.
+    pub fn new(
+        url: &str,
+        token: Option<&str>,
+        actor_id: u32,
+        shutdown: Arc<AtomicBool>,
+    ) -> Result<Self, TransportError> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|e| terr("runtime")(&e))?;
+        let endpoint = Endpoint::from_shared(url.to_string())
+            .map_err(|e| terr("learner url")(&e))?
+            .connect_timeout(Duration::from_secs(3))
+            .http2_keep_alive_interval(Duration::from_secs(10));
+        let bearer = Bearer(match token {
+            Some(t) => Some(
+                format!("Bearer {t}")
+                    .parse()
+                    .map_err(|_| terr("token")(&"not ASCII"))?,
+            ),
+            None => None,
+        });
+        let incarnation = {
+            let t = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap_or_default();
+            (t.as_nanos() as u64) ^ (u64::from(std::process::id()) << 32)
+        };
+        let host = std::fs::read_to_string("/etc/hostname")
+            .map(|h| h.trim().to_string())
+            .unwrap_or_else(|_| "unknown".into());
+        let weights = Arc::new(Mutex::new(None));
+        let link = GrpcLink {
+            rt: Some(rt),
+            endpoint,
+            bearer,
+            actor_id,
+            incarnation,
+            host,
+            pending: VecDeque::new(),
+            window: 8,
+            stream: None,
+            weights,
+            seen_version: 0,
+            shutdown,
+            waited: Duration::ZERO,
+            refused: 0,
+            reconnects: 0,
+        };
+        link.spawn_weights_task();
+        Ok(link)
+    }
+
+    /// The learner's latest weights said the run is over: nothing more will be taken.
+    fn learner_finished(&self) -> bool {
+        let slot = self.weights.lock().unwrap_or_else(|p| p.into_inner());
+        slot.as_ref()
+            .is_some_and(|(_, rec)| transport::wire::WeightsRecord::peek_stop(rec))
+    }
+
+    fn rt(&self) -> &tokio::runtime::Runtime {
+        self.rt.as_ref().expect("the runtime lives until drop")
+    }
+
+    fn spawn_weights_task(&self) {
+        let (endpoint, bearer, slot, shutdown, actor_id) = (
+            self.endpoint.clone(),
+            self.bearer.clone(),
+            self.weights.clone(),
+            self.shutdown.clone(),
+            self.actor_id,
+        );
+        self.rt().spawn(async move {
+            while !shutdown.load(Ordering::Relaxed) {
+                if let Ok(ch) = endpoint.connect().await {
+                    let mut client = TransportClient::with_interceptor(ch, bearer.clone());
+                    if let Ok(resp) = client
+                        .subscribe_weights(pb::SubscribeWeightsRequest { actor_id })
+                        .await
+                    {
+                        let mut stream = resp.into_inner();
+                        while let Ok(Some(w)) = stream.message().await {
+                            *slot.lock().unwrap_or_else(|p| p.into_inner()) =
+                                Some((w.version, w.record));
+                        }
+                    }
+                }
+                tokio::time::sleep(Duration::from_millis(300)).await;
+            }
+        });
+    }
+
+    fn connect(&mut self) -> Result<(), TransportError> {
+        let ch = self
+            .rt()
+            .block_on(self.endpoint.connect())
+            .map_err(|e| terr("connect")(&e))?;
+        let mut client: Client = TransportClient::with_interceptor(ch, self.bearer.clone());
+        let (tx, rx) = mpsc::channel(self.window + 1);
+        let acks = self
+            .rt()
+            .block_on(client.stream_episodes(tokio_stream::wrappers::ReceiverStream::new(rx)))
+            .map_err(|e| terr("stream")(&e))?
+            .into_inner();
+        // Everything not acknowledged goes again; the learner drops what it already stored.
+        for (seq, rec) in &self.pending {
+            let msg = self.message(*seq, rec.clone());
+            self.rt()
+                .block_on(tx.send(msg))
+                .map_err(|e| terr("send")(&e))?;
+        }
+        self.stream = Some(Stream { tx, acks });
+        Ok(())
+    }
+
+    fn message(&self, sequence: u64, record: Vec<u8>) -> pb::EpisodeMessage {
+        pb::EpisodeMessage {
+            actor_id: self.actor_id,
+            incarnation: self.incarnation,
+            sequence,
+            host: self.host.clone(),
+            record,
+        }
+    }
+
+    /// Waits up to `limit` for one acknowledgement and applies it.
+    fn take_ack(&mut self, limit: Duration) -> Result<(), TransportError> {
+        let rt = self.rt.as_ref().expect("the runtime lives until drop");
+        let Some(stream) = self.stream.as_mut() else {
+            return Ok(());
+        };
+        match rt.block_on(async { tokio::time::timeout(limit, stream.acks.message()).await }) {
+            Err(_) => Ok(()),
+            Ok(Ok(Some(ack))) => {
+                if !ack.accepted && !ack.reason.is_empty() {
+                    self.refused += 1;
+                    eprintln!(
+                        "actor: the learner refused episode {}: {}",
+                        ack.sequence, ack.reason
+                    );
+                }
+                self.pending.retain(|(s, _)| *s != ack.sequence);
+                Ok(())
+            }
+            Ok(Ok(None)) | Ok(Err(_)) => {
+                self.stream = None;
+                Err(terr("stream")(&"closed by the learner"))
+            }
+        }
+    }
+}
+
+impl Drop for GrpcLink {
+    fn drop(&mut self) {
+        if let Some(rt) = self.rt.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+impl ActorLink for GrpcLink {
+    fn send_episode(&mut self, sequence: u64, record: &[u8]) -> Result<(), TransportError> {
+        let started = Instant::now();
+        self.pending.push_back((sequence, record.to_vec()));
+        let mut sent = false;
+        loop {
+            if self.shutdown.load(Ordering::Relaxed) || self.learner_finished() {
+                return Err(TransportError::Shutdown);
+            }
+            if self.stream.is_none() {
+                self.reconnects += 1;
+                if self.connect().is_err() {
+                    std::thread::sleep(Duration::from_millis(300));
+                    continue;
+                }
+                sent = true; // connect() resent everything pending, this record included
+            }
+            if !sent {
+                let msg = self.message(sequence, record.to_vec());
+                let tx = self
+                    .stream
+                    .as_ref()
+                    .map(|s| s.tx.clone())
+                    .expect("connected above");
+                if self.rt().block_on(tx.send(msg)).is_err() {
+                    self.stream = None;
+                    continue;
+                }
+                sent = true;
+            }
+            // Within the window: done for now. Beyond it: wait for the learner (backpressure).
+            let _ = self.take_ack(Duration::from_millis(0));
+            if self.pending.len() <= self.window {
+                self.waited += started.elapsed();
+                return Ok(());
+            }
+            if self.take_ack(Duration::from_millis(500)).is_err() {
+                std::thread::sleep(Duration::from_millis(200));
+            }
+        }
+    }
+
+    fn poll_weights(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError> {
+        let slot = self.weights.lock().unwrap_or_else(|p| p.into_inner());
+        match slot.as_ref() {
+            Some((v, rec)) if *v != self.seen_version => {
+                self.seen_version = *v;
+                f(rec);
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
+
+    fn throttled_ms(&self) -> u64 {
+        self.waited.as_millis() as u64
+    }
+
+    fn name(&self) -> &'static str {
+        "grpc"
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "{} connection attempts, {} episodes refused by the learner",
+            self.reconnects, self.refused
+        )
+    }
+}
