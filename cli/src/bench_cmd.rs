@@ -2,7 +2,7 @@
 //! shapes when a Python with torch is given, and the machine's measured fp32 FMA peak.
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use agents::{Agent, AgentConfig, Algo, Batch};
 use anyhow::{Context, Result};
@@ -20,6 +20,9 @@ pub enum BenchCommand {
         broadcasts: usize,
         #[arg(long)]
         json: bool,
+        /// The same over gRPC on loopback (the remote-actor path), plus status-call latency.
+        #[arg(long)]
+        grpc: bool,
     },
     /// Time learner updates (batch 256 by default) for one algorithm.
     Learner {
@@ -52,7 +55,14 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             episodes,
             broadcasts,
             json,
-        } => transport_bench(episodes, broadcasts, json),
+            grpc,
+        } => {
+            if grpc {
+                grpc_bench(episodes, broadcasts, json)
+            } else {
+                transport_bench(episodes, broadcasts, json)
+            }
+        }
         BenchCommand::Learner {
             algo,
             threads,
@@ -412,6 +422,157 @@ fn transport_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()>
         println!("  episodes        {:>9.0} episodes/s  ({:.0} env steps/s, {:.0} MB/s, decode + validation included)",
             episodes as f64 / secs, (episodes * shape.steps) as f64 / secs, (episodes * bytes.len()) as f64 / secs / 1e6);
         println!("  weights         p50 {p50:.0} µs, p99 {p99:.0} µs (encode, publish, receive, decode, apply)");
+    }
+    Ok(())
+}
+
+fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
+    use fetch_env::Task;
+    use learner::{Preset, TrainConfig};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    use transport::wire::{EpisodeRecord, WeightsRecord};
+    use transport::ActorLink;
+
+    let cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
+    let shape = learner::shape_of(&cfg);
+    let assets = fetch_env::Assets::locate()?;
+    let mut env = fetch_env::FetchEnv::new(Task::Push, &assets)?;
+    let agent = Agent::new(cfg.agent.clone(), 0)?;
+    let mut policy = agent.policy();
+    let norm = replay::Normalizers::new(&shape, &cfg.replay);
+    let mut rec = EpisodeRecord::default();
+    let mut input = vec![0.0; cfg.agent.input_dim];
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    actor::run_episode(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut input,
+        &mut rng,
+        1,
+        agents::ActMode::Explore,
+        &mut rec.episode,
+    );
+    let mut bytes = Vec::new();
+    rec.encode(Task::Push, &shape, &mut bytes);
+
+    let remote = grpc::RemoteOptions {
+        queue: 64,
+        max_record: bytes.len(),
+    };
+    let (mut server, _control) = grpc::StatusServer::start("127.0.0.1:0".parse()?, None, remote)?;
+    let addr = server.local_addr();
+    let mut queue = server.take_remote().context("remote queue")?;
+    // The learner side: decode + validate + acknowledge every episode.
+    let drain = std::thread::spawn(move || {
+        let mut decoded = EpisodeRecord::default();
+        let mut n = 0usize;
+        while n < episodes {
+            match queue.blocking_recv() {
+                Some(ep) => {
+                    let ok = decoded.decode_into(&ep.record, Task::Push, &shape).is_ok();
+                    ep.reply(ok, if ok { "" } else { "bad" });
+                    n += 1;
+                }
+                None => break,
+            }
+        }
+        n
+    });
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let mut link = grpc::GrpcLink::new(&format!("http://{addr}"), None, 1, shutdown)?;
+    let t0 = Instant::now();
+    for seq in 0..episodes as u64 {
+        link.send_episode(seq, &bytes)?;
+    }
+    let received = drain
+        .join()
+        .map_err(|_| anyhow::anyhow!("drain thread panicked"))?;
+    let secs = t0.elapsed().as_secs_f64();
+    anyhow::ensure!(
+        received == episodes,
+        "{received} of {episodes} episodes arrived"
+    );
+
+    // Weights: learner publishes, the actor's link sees the new version.
+    let nets = agent.nets();
+    let mut w = WeightsRecord {
+        algo: actor::weights::algo_code(Algo::Ddpg),
+        sizes: nets.actor.spec().sizes.iter().map(|&s| s as u32).collect(),
+        params: nets.actor.params().to_vec(),
+        obs_mean: vec![0.0; shape.obs_dim],
+        obs_std: vec![1.0; shape.obs_dim],
+        goal_mean: vec![0.0; 3],
+        goal_std: vec![1.0; 3],
+        ..Default::default()
+    };
+    let mut wbytes = Vec::new();
+    let mut back = WeightsRecord::default();
+    let mut target = actor::weights::policy_from(&w, 0.2, 0.3).map_err(anyhow::Error::msg)?;
+    let mut target_norm = replay::Normalizers::new(&shape, &cfg.replay);
+    let mut lat = Vec::new();
+    for v in 1..=broadcasts as u64 {
+        w.version = v;
+        let t = Instant::now();
+        w.encode(&mut wbytes);
+        server.publish_weights(v, &wbytes);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let mut done = false;
+        while !done && Instant::now() < deadline {
+            link.poll_weights(&mut |b| {
+                done = back.decode_into(b).is_ok()
+                    && back.version == v
+                    && actor::weights::apply(&back, &mut target, &mut target_norm).is_ok();
+            })?;
+            if !done {
+                std::thread::yield_now();
+            }
+        }
+        anyhow::ensure!(done, "weights version {v} never arrived");
+        lat.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    lat.sort_by(|a, b| a.total_cmp(b));
+    // Status calls.
+    let mut client = grpc::Client::connect(&addr.to_string(), None)?;
+    let mut st = Vec::new();
+    for _ in 0..200 {
+        let t = Instant::now();
+        let _ = client.status();
+        st.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    st.sort_by(|a, b| a.total_cmp(b));
+    let result = serde_json::json!({
+        "transport": "grpc",
+        "episodes_per_s": episodes as f64 / secs,
+        "env_steps_per_s": (episodes * shape.steps) as f64 / secs,
+        "broadcast_latency_us_p50": lat[lat.len() / 2],
+        "broadcast_latency_us_p99": lat[lat.len() * 99 / 100],
+        "status_latency_us_p50": st[st.len() / 2],
+        "status_latency_us_p99": st[st.len() * 99 / 100],
+    });
+    if json {
+        println!("{result}");
+    } else {
+        println!(
+            "gRPC on loopback, Push episodes of {} bytes, weights of {} bytes:",
+            bytes.len(),
+            wbytes.len()
+        );
+        println!(
+            "  episodes        {:>9.0} episodes/s (acknowledged, decode + validation included)",
+            episodes as f64 / secs
+        );
+        println!(
+            "  weights         p50 {:.0} µs, p99 {:.0} µs",
+            lat[lat.len() / 2],
+            lat[lat.len() * 99 / 100]
+        );
+        println!(
+            "  GetStatus       p50 {:.0} µs, p99 {:.0} µs",
+            st[st.len() / 2],
+            st[st.len() * 99 / 100]
+        );
     }
     Ok(())
 }

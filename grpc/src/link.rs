@@ -24,6 +24,9 @@ fn terr(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> TransportE
     }
 }
 
+/// The newest weights (version, encoded record) the background task received.
+type WeightsSlot = Arc<Mutex<Option<(u64, Vec<u8>)>>>;
+
 struct Stream {
     tx: mpsc::Sender<pb::EpisodeMessage>,
     acks: tonic::Streaming<pb::EpisodeAck>,
@@ -41,7 +44,7 @@ pub struct GrpcLink {
     pending: VecDeque<(u64, Vec<u8>)>,
     window: usize,
     stream: Option<Stream>,
-    weights: Arc<Mutex<Option<(u64, Vec<u8>)>>>,
+    weights: WeightsSlot,
     seen_version: u64,
     shutdown: Arc<AtomicBool>,
     waited: Duration,
