@@ -187,3 +187,135 @@ fn a_public_bind_without_a_token_is_refused_at_start() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("without a token"), "{err}");
 }
+
+/// A CA and a server certificate for 127.0.0.1 signed by it, made with the openssl CLI.
+fn make_certs(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+    let run = |args: &[&str]| {
+        let out = Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .expect("openssl is needed");
+        assert!(
+            out.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=fetchrl-test-ca",
+    ]);
+    run(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=127.0.0.1",
+    ]);
+    std::fs::write(
+        dir.join("ext.cnf"),
+        "subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n",
+    )
+    .unwrap();
+    run(&[
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "ext.cnf",
+    ]);
+    (
+        dir.join("ca.pem"),
+        dir.join("server.pem"),
+        dir.join("server.key"),
+    )
+}
+
+#[test]
+fn tls_status_and_a_tls_actor() {
+    let dir = run_dir("grpc-tls");
+    let (ca, cert, key) = make_certs(&dir);
+    let cert_set = format!("grpc.tls_cert=\"{}\"", cert.display());
+    let key_set = format!("grpc.tls_key=\"{}\"", key.display());
+    let mut sets = TINY.to_vec();
+    sets.retain(|s| !s.starts_with("epochs"));
+    sets.push("epochs=3");
+    sets.push(&cert_set);
+    sets.push(&key_set);
+    write_config(&dir, "reach", "ddpg", &sets);
+    let d = dir.to_str().unwrap();
+    let mut learner = Proc::spawn(&["learner", "--run-dir", d], dir.join("learner.log"));
+    let _evaluator = Proc::spawn(&["evaluator", "--run-dir", d], dir.join("evaluator.log"));
+    wait_for_addr(&dir);
+    let addr = std::fs::read_to_string(dir.join("grpc.addr"))
+        .unwrap()
+        .trim()
+        .to_string();
+    // Plaintext is refused by a TLS server; with the CA it works.
+    let plain = status(&dir, &["--json"], None);
+    assert!(
+        !plain.status.success(),
+        "plaintext must not reach a TLS learner"
+    );
+    let ok = status(&dir, &["--json", "--tls-ca", ca.to_str().unwrap()], None);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let url = format!("https://{addr}");
+    let mut actor = Proc::spawn(
+        &[
+            "actor",
+            "--run-dir",
+            d,
+            "--actor-id",
+            "1",
+            "--learner",
+            &url,
+            "--tls-ca",
+            ca.to_str().unwrap(),
+        ],
+        dir.join("actor.log"),
+    );
+    let st = learner
+        .wait_for(Duration::from_secs(90))
+        .expect("learner finishes");
+    assert!(st.success(), "{}", learner.output());
+    assert!(
+        actor
+            .wait_for(Duration::from_secs(30))
+            .expect("actor exits")
+            .success(),
+        "{}",
+        actor.output()
+    );
+    assert_eq!(fetchrl_tests::metrics(&dir).len(), 3);
+}

@@ -461,7 +461,8 @@ fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
         queue: 64,
         max_record: bytes.len(),
     };
-    let (mut server, _control) = grpc::StatusServer::start("127.0.0.1:0".parse()?, None, remote)?;
+    let (mut server, _control) =
+        grpc::StatusServer::start("127.0.0.1:0".parse()?, None, remote, None)?;
     let addr = server.local_addr();
     let mut queue = server.take_remote().context("remote queue")?;
     // The learner side: decode + validate + acknowledge every episode.

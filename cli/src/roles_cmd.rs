@@ -66,6 +66,9 @@ pub struct ActorArgs {
     /// File with the shared token for a gRPC learner (else FETCHRL_TOKEN).
     #[arg(long)]
     pub token_file: Option<PathBuf>,
+    /// Reach a TLS learner (https URL), trusting this PEM CA certificate.
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -149,9 +152,10 @@ pub fn actor(args: ActorArgs) -> Result<()> {
                     .ok()
                     .filter(|t| !t.is_empty()),
             };
-            Box::new(grpc::GrpcLink::new(
+            Box::new(grpc::GrpcLink::with_tls(
                 url,
                 token.as_deref(),
+                args.tls_ca.as_deref(),
                 actor_id,
                 shutdown.clone(),
             )?)

@@ -26,6 +26,9 @@ pub struct StatusArgs {
     /// File with the shared token (else FETCHRL_TOKEN).
     #[arg(long)]
     pub token_file: Option<PathBuf>,
+    /// Connect over TLS, trusting this PEM CA certificate.
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
     /// Ask the learner to stop gracefully (finish, save, stop actors and evaluator).
     #[arg(long, conflicts_with_all = ["watch", "checkpoint"])]
     pub stop: bool,
@@ -61,7 +64,7 @@ fn token(args: &StatusArgs) -> Result<Option<String>> {
 pub fn run(args: StatusArgs) -> Result<()> {
     let addr = address(&args)?;
     let token = token(&args)?;
-    let mut client = grpc::Client::connect(&addr, token.as_deref())?;
+    let mut client = grpc::Client::connect_tls(&addr, token.as_deref(), args.tls_ca.as_deref())?;
     if args.stop {
         let started = client.stop()?;
         println!(

@@ -42,10 +42,20 @@ impl tonic::service::Interceptor for Bearer {
 impl Client {
     /// Connects to `addr` (`host:port` or a URL), sending `token` with every call if given.
     pub fn connect(addr: &str, token: Option<&str>) -> Result<Client, ClientError> {
+        Self::connect_tls(addr, token, None)
+    }
+
+    /// As `connect`, over TLS when `ca` (a PEM CA certificate) is given; the URL then uses https.
+    pub fn connect_tls(
+        addr: &str,
+        token: Option<&str>,
+        ca: Option<&std::path::Path>,
+    ) -> Result<Client, ClientError> {
+        let scheme = if ca.is_some() { "https" } else { "http" };
         let url = if addr.contains("://") {
             addr.to_string()
         } else {
-            format!("http://{addr}")
+            format!("{scheme}://{addr}")
         };
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
@@ -55,9 +65,14 @@ impl Client {
             addr: url.clone(),
             message: e.to_string(),
         };
-        let endpoint = Endpoint::from_shared(url.clone())
+        let mut endpoint = Endpoint::from_shared(url.clone())
             .map_err(|e| cerr(&e))?
             .connect_timeout(Duration::from_secs(5));
+        if let Some(ca) = ca {
+            endpoint = endpoint
+                .tls_config(tls_config(ca).map_err(|e| cerr(&e))?)
+                .map_err(|e| cerr(&e))?;
+        }
         let channel = rt.block_on(endpoint.connect()).map_err(|e| cerr(&e))?;
         let bearer = match token {
             Some(t) => Some(
@@ -123,4 +138,11 @@ fn check_protocol(s: &pb::Status) -> Result<(), ClientError> {
         return Err(ClientError::Protocol(s.protocol_version));
     }
     Ok(())
+}
+
+/// Client TLS trusting the PEM CA certificate at `ca`.
+pub fn tls_config(ca: &std::path::Path) -> Result<tonic::transport::ClientTlsConfig, String> {
+    let pem = std::fs::read(ca).map_err(|e| format!("{}: {e}", ca.display()))?;
+    Ok(tonic::transport::ClientTlsConfig::new()
+        .ca_certificate(tonic::transport::Certificate::from_pem(pem)))
 }

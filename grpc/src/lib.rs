@@ -18,4 +18,4 @@ pub mod pb {
 pub use client::{Client, ClientError};
 pub use link::GrpcLink;
 pub use remote::RemoteEpisode;
-pub use server::{Control, RemoteOptions, ServerError, StatusServer};
+pub use server::{Control, RemoteOptions, ServerError, StatusServer, TlsFiles};

@@ -51,6 +51,7 @@ pub struct GrpcLink {
     /// Episodes the learner refused (malformed): not resent.
     pub refused: u64,
     pub reconnects: u64,
+    reported_outage: bool,
 }
 
 impl GrpcLink {
@@ -58,6 +59,17 @@ impl GrpcLink {
     pub fn new(
         url: &str,
         token: Option<&str>,
+        actor_id: u32,
+        shutdown: Arc<AtomicBool>,
+    ) -> Result<Self, TransportError> {
+        Self::with_tls(url, token, None, actor_id, shutdown)
+    }
+
+    /// As `new`, trusting the PEM CA certificate `ca` for an https URL.
+    pub fn with_tls(
+        url: &str,
+        token: Option<&str>,
+        ca: Option<&std::path::Path>,
         actor_id: u32,
         shutdown: Arc<AtomicBool>,
     ) -> Result<Self, TransportError> {
@@ -70,6 +82,13 @@ impl GrpcLink {
             .map_err(|e| terr("learner url")(&e))?
             .connect_timeout(Duration::from_secs(3))
             .http2_keep_alive_interval(Duration::from_secs(10));
+        let endpoint = match ca {
+            Some(ca) => {
+                let tls = crate::client::tls_config(ca).map_err(|e| terr("tls")(&e))?;
+                endpoint.tls_config(tls).map_err(|e| terr("tls")(&e))?
+            }
+            None => endpoint,
+        };
         let bearer = Bearer(match token {
             Some(t) => Some(
                 format!("Bearer {t}")
@@ -104,6 +123,7 @@ impl GrpcLink {
             waited: Duration::ZERO,
             refused: 0,
             reconnects: 0,
+            reported_outage: false,
         };
         link.spawn_weights_task();
         Ok(link)
@@ -129,18 +149,33 @@ impl GrpcLink {
             self.actor_id,
         );
         self.rt().spawn(async move {
+            let mut reported = false;
             while !shutdown.load(Ordering::Relaxed) {
-                if let Ok(ch) = endpoint.connect().await {
-                    let mut client = TransportClient::with_interceptor(ch, bearer.clone());
-                    if let Ok(resp) = client
-                        .subscribe_weights(pb::SubscribeWeightsRequest { actor_id })
-                        .await
-                    {
-                        let mut stream = resp.into_inner();
-                        while let Ok(Some(w)) = stream.message().await {
-                            *slot.lock().unwrap_or_else(|p| p.into_inner()) =
-                                Some((w.version, w.record));
+                let outcome = match endpoint.connect().await {
+                    Ok(ch) => {
+                        let mut client = TransportClient::with_interceptor(ch, bearer.clone());
+                        match client
+                            .subscribe_weights(pb::SubscribeWeightsRequest { actor_id })
+                            .await
+                        {
+                            Ok(resp) => {
+                                reported = false;
+                                let mut stream = resp.into_inner();
+                                while let Ok(Some(w)) = stream.message().await {
+                                    *slot.lock().unwrap_or_else(|p| p.into_inner()) =
+                                        Some((w.version, w.record));
+                                }
+                                Ok(())
+                            }
+                            Err(e) => Err(e.to_string()),
                         }
+                    }
+                    Err(e) => Err(format!("{e}: {:?}", std::error::Error::source(&e))),
+                };
+                if let Err(e) = outcome {
+                    if !reported {
+                        eprintln!("actor: weights stream unavailable ({e}); retrying");
+                        reported = true;
                     }
                 }
                 tokio::time::sleep(Duration::from_millis(300)).await;
@@ -227,10 +262,16 @@ impl ActorLink for GrpcLink {
             }
             if self.stream.is_none() {
                 self.reconnects += 1;
-                if self.connect().is_err() {
+                if let Err(e) = self.connect() {
+                    // Say why once per outage, not on every retry.
+                    if !self.reported_outage {
+                        eprintln!("actor: cannot reach the learner ({e}); retrying");
+                        self.reported_outage = true;
+                    }
                     std::thread::sleep(Duration::from_millis(300));
                     continue;
                 }
+                self.reported_outage = false;
                 sent = true; // connect() resent everything pending, this record included
             }
             if !sent {

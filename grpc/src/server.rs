@@ -45,6 +45,15 @@ pub enum ServerError {
     },
     #[error("cannot start the gRPC runtime: {0}")]
     Runtime(std::io::Error),
+    #[error("TLS: {0}")]
+    Tls(String),
+}
+
+/// A server certificate and key (PEM), to serve TLS instead of plaintext.
+#[derive(Debug, Clone)]
+pub struct TlsFiles {
+    pub cert: std::path::PathBuf,
+    pub key: std::path::PathBuf,
 }
 
 /// Sizing of the remote-actor transport.
@@ -78,7 +87,18 @@ impl StatusServer {
         bind: SocketAddr,
         token: Option<String>,
         remote: RemoteOptions,
+        tls: Option<TlsFiles>,
     ) -> Result<(StatusServer, mpsc::Receiver<Control>), ServerError> {
+        let tls = match tls {
+            Some(t) => {
+                let read = |p: &std::path::Path| {
+                    std::fs::read(p).map_err(|e| ServerError::Tls(format!("{}: {e}", p.display())))
+                };
+                let identity = tonic::transport::Identity::from_pem(read(&t.cert)?, read(&t.key)?);
+                Some(tonic::transport::ServerTlsConfig::new().identity(identity))
+            }
+            None => None,
+        };
         if !bind.ip().is_loopback() && token.is_none() {
             return Err(ServerError::PublicWithoutToken(bind));
         }
@@ -132,7 +152,17 @@ impl StatusServer {
                     let transport = crate::pb::transport_server::TransportServer::new(transport)
                         .max_decoding_message_size(remote.max_record + 1024);
                     let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
-                    let _ = tonic::transport::Server::builder()
+                    let mut builder = tonic::transport::Server::builder();
+                    if let Some(tls) = tls {
+                        builder = match builder.tls_config(tls) {
+                            Ok(b) => b,
+                            Err(e) => {
+                                eprintln!("grpc: TLS configuration refused: {e}");
+                                return;
+                            }
+                        };
+                    }
+                    let _ = builder
                         .add_service(tonic::service::interceptor::InterceptedService::new(
                             training,
                             check.clone(),

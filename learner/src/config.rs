@@ -69,6 +69,9 @@ pub struct GrpcConfig {
     pub bind: String,
     /// File holding the shared token (else the FETCHRL_TOKEN environment variable, else none).
     pub token_file: Option<String>,
+    /// PEM certificate and key: serve TLS (both or neither).
+    pub tls_cert: Option<String>,
+    pub tls_key: Option<String>,
 }
 
 impl Default for GrpcConfig {
@@ -77,6 +80,8 @@ impl Default for GrpcConfig {
             enabled: true,
             bind: "127.0.0.1:50051".into(),
             token_file: None,
+            tls_cert: None,
+            tls_key: None,
         }
     }
 }
@@ -252,6 +257,11 @@ impl TrainConfig {
                 self.grpc.bind
             )));
         }
+        if self.grpc.tls_cert.is_some() != self.grpc.tls_key.is_some() {
+            return Err(ConfigError::Invalid(
+                "grpc.tls_cert and grpc.tls_key go together".into(),
+            ));
+        }
         if self.transport.max_actors == 0 || self.transport.episode_queue == 0 {
             return Err(ConfigError::Invalid(
                 "transport.max_actors and transport.episode_queue must be positive".into(),
@@ -298,12 +308,8 @@ fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(),
             .as_table_mut()
             .ok_or_else(|| format!("{} is not a section", parts[..i].join(".")))?;
         if i + 1 == parts.len() {
-            if !table.contains_key(*part) {
-                return Err(format!(
-                    "no field {part:?} here (known: {})",
-                    table.keys().cloned().collect::<Vec<_>>().join(", ")
-                ));
-            }
+            // Unset optional fields are absent from the tree; a misspelt field is caught when the
+            // tree is turned back into the typed config (unknown fields are refused).
             table.insert(part.to_string(), value);
             return Ok(());
         }

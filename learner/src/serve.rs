@@ -474,6 +474,13 @@ fn start_grpc(
             Error::Config(format!("grpc.bind = {:?} is not HOST:PORT", cfg.grpc.bind))
         })?;
     let token = cfg.grpc.token()?;
+    let tls = match (&cfg.grpc.tls_cert, &cfg.grpc.tls_key) {
+        (Some(cert), Some(key)) => Some(grpc::TlsFiles {
+            cert: cert.into(),
+            key: key.into(),
+        }),
+        _ => None,
+    };
     let (server, control) = grpc::StatusServer::start(
         bind,
         token,
@@ -481,6 +488,7 @@ fn start_grpc(
             queue: cfg.transport.episode_queue,
             max_record: transport::wire::episode_len(shape),
         },
+        tls,
     )
     .map_err(|e| Error::Config(e.to_string()))?;
     let addr = server.local_addr();
