@@ -46,6 +46,8 @@ fn two_actors_learner_and_evaluator_solve_reach() {
             "episodes_per_epoch=20",
             "--set",
             "eval_episodes=20",
+            "--set",
+            "grpc.bind=127.0.0.1:0",
             "--actors",
             "2",
             "--out",
@@ -75,9 +77,10 @@ fn two_actors_learner_and_evaluator_solve_reach() {
     for i in 0..2 {
         let log = std::fs::read_to_string(dir.join(format!("logs/actor-{i}.log"))).unwrap();
         let episodes: u64 = log
-            .split_whitespace()
-            .skip_while(|w| *w != format!("{i}:").as_str())
-            .nth(1)
+            .lines()
+            .find(|l| l.contains(" episodes, "))
+            .and_then(|l| l.split(": ").nth(1))
+            .and_then(|r| r.split_whitespace().next())
             .and_then(|n| n.parse().ok())
             .unwrap_or(0);
         assert!(episodes > 0, "actor {i} sent nothing: {log}");
@@ -116,8 +119,9 @@ fn a_killed_actor_leaves_training_going_and_a_restarted_one_rejoins() {
     );
     let out = a0b.output();
     let episodes: u64 = out
-        .split("0: ")
-        .nth(1)
+        .lines()
+        .find(|l| l.contains(" episodes, "))
+        .and_then(|l| l.split(": ").nth(1))
         .and_then(|r| r.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);

@@ -319,3 +319,100 @@ fn tls_status_and_a_tls_actor() {
     );
     assert_eq!(fetchrl_tests::metrics(&dir).len(), 3);
 }
+
+#[test]
+fn malformed_and_oversized_remote_episodes_are_refused_without_a_crash() {
+    use grpc::pb;
+    let dir = run_dir("grpc-malformed");
+    write_config(&dir, "push", "td3", TINY);
+    let d = dir.to_str().unwrap();
+    let mut learner = Proc::spawn(&["learner", "--run-dir", d], dir.join("learner.log"));
+    wait_for_addr(&dir);
+    let addr = std::fs::read_to_string(dir.join("grpc.addr"))
+        .unwrap()
+        .trim()
+        .to_string();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let acks: Vec<Result<pb::EpisodeAck, tonic::Status>> = rt.block_on(async {
+        let mut client = pb::transport_client::TransportClient::connect(format!("http://{addr}"))
+            .await
+            .unwrap();
+        let msg = |sequence: u64, record: Vec<u8>| pb::EpisodeMessage {
+            actor_id: 9,
+            incarnation: 1,
+            sequence,
+            host: "fuzz".into(),
+            record,
+        };
+        let (tx, rx) = tokio::sync::mpsc::channel(8);
+        tx.send(msg(0, b"not an episode".to_vec())).await.unwrap();
+        tx.send(msg(1, vec![0u8; 8_000])).await.unwrap(); // larger than any episode of the run
+        let mut acks_stream = client
+            .stream_episodes(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        let mut acks = Vec::new();
+        for _ in 0..2 {
+            acks.push(acks_stream.message().await.map(|a| a.unwrap_or_default()));
+        }
+        // A message beyond the decoder's limit is refused by gRPC itself, before allocation.
+        let (tx2, rx2) = tokio::sync::mpsc::channel(1);
+        tx2.send(msg(2, vec![0u8; 4 << 20])).await.unwrap();
+        let second = client
+            .stream_episodes(tokio_stream::wrappers::ReceiverStream::new(rx2))
+            .await;
+        acks.push(match second {
+            Ok(r) => r
+                .into_inner()
+                .message()
+                .await
+                .and_then(|a| a.ok_or_else(|| tonic::Status::cancelled("no ack"))),
+            Err(e) => Err(e),
+        });
+        acks
+    });
+    // The two refusals arrive in either order (size is checked on arrival, format by the learner).
+    let ack = |seq: u64| {
+        acks[..2]
+            .iter()
+            .flatten()
+            .find(|a| a.sequence == seq)
+            .cloned()
+            .unwrap_or_else(|| panic!("no ack for {seq}: {acks:?}"))
+    };
+    let (bad, big) = (ack(0), ack(1));
+    assert!(
+        !bad.accepted && bad.reason.contains("not a episode record"),
+        "{bad:?}"
+    );
+    assert!(!big.accepted && big.reason.contains("exceeds"), "{big:?}");
+    assert!(
+        acks[2].is_err(),
+        "a 4 MiB message must be refused: {:?}",
+        acks[2]
+    );
+    // The status snapshot refreshes every 200 ms.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let s = loop {
+        let s = json_status(&dir, None);
+        if s["rejected"].as_u64().unwrap_or(0) >= 1 || Instant::now() > deadline {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(s["episodes"], 0, "nothing refused may be stored: {s}");
+    assert!(s["rejected"].as_u64().unwrap() >= 1, "{s}");
+    learner.signal(libc::SIGTERM);
+    assert!(
+        learner
+            .wait_for(Duration::from_secs(20))
+            .expect("exits")
+            .success(),
+        "{}",
+        learner.output()
+    );
+}

@@ -42,6 +42,8 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
         "eval_episodes=20",
         "--set",
         "checkpoint_every=1",
+        "--set",
+        "grpc.bind=127.0.0.1:0",
         "--out",
         d,
         "--quiet",

@@ -63,7 +63,10 @@ impl Transport for TransportService {
             while let Some(msg) = inbound.next().await {
                 let msg = match msg {
                     Ok(m) => m,
-                    Err(_) => return,
+                    Err(status) => {
+                        let _ = ack_tx.send(Err(status)).await;
+                        return;
+                    }
                 };
                 if msg.record.len() > max {
                     let _ = ack_tx

@@ -236,8 +236,16 @@ impl Drop for StatusServer {
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(());
         }
+        // Graceful shutdown waits for open connections; a client that keeps one open must not
+        // keep the learner from exiting, so wait two seconds at most.
         if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            let deadline = std::time::Instant::now() + Duration::from_secs(2);
+            while !t.is_finished() && std::time::Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            if t.is_finished() {
+                let _ = t.join();
+            }
         }
     }
 }
