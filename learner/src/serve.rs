@@ -62,6 +62,10 @@ struct ActorSeen {
     next_sequence: u64,
     episodes: u64,
     last_seen: Instant,
+    /// Episodes of this actor refused (gRPC actors; a malformed shared-memory record names no
+    /// actor reliably) and lost (sequence gaps).
+    rejected: u64,
+    dropped: u64,
 }
 
 /// Where an episode came from.
@@ -302,6 +306,14 @@ pub fn serve(
                     Err(reason) if reason.is_empty() => {}
                     Err(reason) => {
                         report.refusals.rejected += 1;
+                        if let Source::Remote(ep) = &source {
+                            if let Some(a) = actors
+                                .iter_mut()
+                                .find(|a| a.id == ep.actor_id && a.transport == "grpc")
+                            {
+                                a.rejected += 1;
+                            }
+                        }
                         eprintln!(
                             "learner: refused an episode from actor {} ({transport_name}): {reason}",
                             incoming.actor_id
@@ -599,8 +611,8 @@ fn fill_status(
             transport: a.transport.into(),
             episodes: a.episodes,
             last_seen_s: a.last_seen.elapsed().as_secs_f64(),
-            rejected: 0,
-            dropped: 0,
+            rejected: a.rejected,
+            dropped: a.dropped,
         })
         .collect();
     s.rejected = v.report.refusals.rejected;
@@ -634,6 +646,7 @@ fn track_actor(
         Some(a) => {
             if a.incarnation == incarnation && sequence > a.next_sequence {
                 refusals.dropped += sequence - a.next_sequence;
+                a.dropped += sequence - a.next_sequence;
             }
             a.incarnation = incarnation;
             a.next_sequence = sequence + 1;
@@ -650,6 +663,8 @@ fn track_actor(
                 next_sequence: sequence + 1,
                 episodes: 1,
                 last_seen: Instant::now(),
+                rejected: 0,
+                dropped: 0,
             });
             true
         }
