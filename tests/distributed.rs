@@ -76,13 +76,7 @@ fn two_actors_learner_and_evaluator_solve_reach() {
     // Both actors delivered episodes.
     for i in 0..2 {
         let log = std::fs::read_to_string(dir.join(format!("logs/actor-{i}.log"))).unwrap();
-        let episodes: u64 = log
-            .lines()
-            .find(|l| l.contains(" episodes, "))
-            .and_then(|l| l.split(": ").nth(1))
-            .and_then(|r| r.split_whitespace().next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(0);
+        let episodes = fetchrl_tests::episodes_sent(&log);
         assert!(episodes > 0, "actor {i} sent nothing: {log}");
     }
 }
@@ -118,13 +112,7 @@ fn a_killed_actor_leaves_training_going_and_a_restarted_one_rejoins() {
         a0b.output()
     );
     let out = a0b.output();
-    let episodes: u64 = out
-        .lines()
-        .find(|l| l.contains(" episodes, "))
-        .and_then(|l| l.split(": ").nth(1))
-        .and_then(|r| r.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
+    let episodes = fetchrl_tests::episodes_sent(&out);
     assert!(episodes > 0, "the restarted actor delivered nothing: {out}");
     learner.signal(libc::SIGTERM);
     assert!(

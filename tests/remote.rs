@@ -299,13 +299,7 @@ fn actors_on_two_other_hosts_train_with_the_learner_over_grpc() {
             p.output()
         );
         let out = p.output();
-        let sent: u64 = out
-            .lines()
-            .find(|l| l.contains(" episodes, "))
-            .and_then(|l| l.split(": ").nth(1))
-            .and_then(|r| r.split_whitespace().next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(0);
+        let sent = fetchrl_tests::episodes_sent(&out);
         assert!(
             sent > 0,
             "an actor in another namespace delivered nothing: {out}"

@@ -165,3 +165,13 @@ pub fn metrics(dir: &Path) -> Vec<serde_json::Value> {
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect()
 }
+
+/// Episodes an actor reported sending in its exit line (`actor N: E episodes, ...`).
+pub fn episodes_sent(log: &str) -> u64 {
+    log.lines()
+        .find(|l| l.contains(" episodes, "))
+        .and_then(|l| l.split(": ").nth(1))
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
+}

@@ -293,40 +293,21 @@ fn learner(
 
 fn transport_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
     use fetch_env::Task;
-    use learner::{serve::ipc_config, Preset, TrainConfig};
+    use learner::serve::ipc_config;
     use std::sync::atomic::AtomicBool;
     use std::sync::Arc;
     use transport::wire::{EpisodeRecord, WeightsRecord};
 
-    let cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
-    let shape = learner::shape_of(&cfg);
+    let TransportFixture {
+        cfg,
+        shape,
+        episode: bytes,
+        weights: mut w,
+    } = transport_fixture()?;
     let run_id = std::process::id() as u64 ^ 0xbe4c_0000_0000_0000;
     let mut ipc_cfg = ipc_config(&cfg, run_id);
     ipc_cfg.episode_queue = 64;
-    // A realistic episode record from a real env.
-    let assets = fetch_env::Assets::locate()?;
-    let mut env = fetch_env::FetchEnv::new(Task::Push, &assets)?;
-    let agent = Agent::new(cfg.agent.clone(), 0)?;
-    let mut policy = agent.policy();
-    let norm = replay::Normalizers::new(&shape, &cfg.replay);
-    let mut rec = EpisodeRecord {
-        run_id,
-        ..Default::default()
-    };
-    let mut input = vec![0.0; cfg.agent.input_dim];
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    actor::run_episode(
-        &mut env,
-        &mut policy,
-        &norm,
-        &mut input,
-        &mut rng,
-        1,
-        agents::ActMode::Explore,
-        &mut rec.episode,
-    );
-    let mut bytes = Vec::new();
-    rec.encode(Task::Push, &shape, &mut bytes);
+    w.run_id = run_id;
 
     // Episodes: a sender thread (the actor) and this thread (the learner) over one service.
     let learner_ipc = transport::Ipc::open("bench-learner", ipc_cfg)?;
@@ -364,19 +345,6 @@ fn transport_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()>
     let wpub = learner_ipc.weights_publisher()?;
     let sub_ipc = transport::Ipc::open("bench-sub", ipc_cfg)?;
     let wsub = sub_ipc.weights_subscriber()?;
-    let nets = agent.nets();
-    let mut w = WeightsRecord {
-        run_id,
-        version: 0,
-        algo: actor::weights::algo_code(Algo::Ddpg),
-        sizes: nets.actor.spec().sizes.iter().map(|&s| s as u32).collect(),
-        params: nets.actor.params().to_vec(),
-        obs_mean: vec![0.0; shape.obs_dim],
-        obs_std: vec![1.0; shape.obs_dim],
-        goal_mean: vec![0.0; 3],
-        goal_std: vec![1.0; 3],
-        ..Default::default()
-    };
     let mut wbytes = Vec::new();
     let mut latencies = Vec::with_capacity(broadcasts);
     let mut target = actor::weights::policy_from(&w, 0.2, 0.3).map_err(anyhow::Error::msg)?;
@@ -428,35 +396,17 @@ fn transport_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()>
 
 fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
     use fetch_env::Task;
-    use learner::{Preset, TrainConfig};
     use std::sync::atomic::AtomicBool;
     use std::sync::Arc;
     use transport::wire::{EpisodeRecord, WeightsRecord};
     use transport::ActorLink;
 
-    let cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
-    let shape = learner::shape_of(&cfg);
-    let assets = fetch_env::Assets::locate()?;
-    let mut env = fetch_env::FetchEnv::new(Task::Push, &assets)?;
-    let agent = Agent::new(cfg.agent.clone(), 0)?;
-    let mut policy = agent.policy();
-    let norm = replay::Normalizers::new(&shape, &cfg.replay);
-    let mut rec = EpisodeRecord::default();
-    let mut input = vec![0.0; cfg.agent.input_dim];
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    actor::run_episode(
-        &mut env,
-        &mut policy,
-        &norm,
-        &mut input,
-        &mut rng,
-        1,
-        agents::ActMode::Explore,
-        &mut rec.episode,
-    );
-    let mut bytes = Vec::new();
-    rec.encode(Task::Push, &shape, &mut bytes);
-
+    let TransportFixture {
+        cfg,
+        shape,
+        episode: bytes,
+        weights: mut w,
+    } = transport_fixture()?;
     let remote = grpc::RemoteOptions {
         queue: 64,
         max_record: bytes.len(),
@@ -497,17 +447,6 @@ fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
     );
 
     // Weights: learner publishes, the actor's link sees the new version.
-    let nets = agent.nets();
-    let mut w = WeightsRecord {
-        algo: actor::weights::algo_code(Algo::Ddpg),
-        sizes: nets.actor.spec().sizes.iter().map(|&s| s as u32).collect(),
-        params: nets.actor.params().to_vec(),
-        obs_mean: vec![0.0; shape.obs_dim],
-        obs_std: vec![1.0; shape.obs_dim],
-        goal_mean: vec![0.0; 3],
-        goal_std: vec![1.0; 3],
-        ..Default::default()
-    };
     let mut wbytes = Vec::new();
     let mut back = WeightsRecord::default();
     let mut target = actor::weights::policy_from(&w, 0.2, 0.3).map_err(anyhow::Error::msg)?;
@@ -576,4 +515,58 @@ fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// What both transport benchmarks send: a real Push episode (encoded) and the 3×256 DDPG actor's
+/// weights record, with the config and shape they belong to.
+struct TransportFixture {
+    cfg: learner::TrainConfig,
+    shape: replay::EpisodeShape,
+    episode: Vec<u8>,
+    weights: transport::wire::WeightsRecord,
+}
+
+fn transport_fixture() -> Result<TransportFixture> {
+    use fetch_env::Task;
+    use learner::{Preset, TrainConfig};
+    use transport::wire::{EpisodeRecord, WeightsRecord};
+    let cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
+    let shape = learner::shape_of(&cfg);
+    let assets = fetch_env::Assets::locate()?;
+    let mut env = fetch_env::FetchEnv::new(Task::Push, &assets)?;
+    let agent = Agent::new(cfg.agent.clone(), 0)?;
+    let mut policy = agent.policy();
+    let norm = replay::Normalizers::new(&shape, &cfg.replay);
+    let mut rec = EpisodeRecord::default();
+    let mut input = vec![0.0; cfg.agent.input_dim];
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    actor::run_episode(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut input,
+        &mut rng,
+        1,
+        agents::ActMode::Explore,
+        &mut rec.episode,
+    );
+    let mut episode = Vec::new();
+    rec.encode(Task::Push, &shape, &mut episode);
+    let nets = agent.nets();
+    let weights = WeightsRecord {
+        algo: actor::weights::algo_code(Algo::Ddpg),
+        sizes: nets.actor.spec().sizes.iter().map(|&s| s as u32).collect(),
+        params: nets.actor.params().to_vec(),
+        obs_mean: vec![0.0; shape.obs_dim],
+        obs_std: vec![1.0; shape.obs_dim],
+        goal_mean: vec![0.0; 3],
+        goal_std: vec![1.0; 3],
+        ..Default::default()
+    };
+    Ok(TransportFixture {
+        cfg,
+        shape,
+        episode,
+        weights,
+    })
 }

@@ -84,27 +84,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (t, run.clone())
         }
         None => {
-            let mut overrides = args.overrides.clone();
-            if let Some(e) = args.epochs {
-                overrides.push(format!("epochs={e}"));
-            }
-            if let Some(s) = args.seed {
-                overrides.push(format!("seed={s}"));
-            }
-            let threads = args.threads.unwrap_or_else(cores);
-            overrides.push(format!("agent.threads={threads}"));
-            let cfg = TrainConfig::resolve(
-                args.preset,
-                args.task,
-                args.algo,
-                args.config.as_deref(),
-                &overrides,
-            )?;
-            std::fs::create_dir_all(&args.out)
-                .with_context(|| format!("creating {}", args.out.display()))?;
-            std::fs::write(args.out.join("config.toml"), cfg.to_toml())?;
-            // A fresh run starts a fresh metrics file.
-            std::fs::write(args.out.join("metrics.jsonl"), "")?;
+            let cfg = prepare_run(&args)?;
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
