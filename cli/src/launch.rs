@@ -77,13 +77,13 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     let (cfg, run, resume): (TrainConfig, PathBuf, bool) = match &args.resume {
         Some(run) => {
             let mut cfg = checkpoint::load_config(run)?;
-            if let Some(e) = args.epochs {
+            if let Some(e) = args.spec.epochs {
                 cfg.epochs = e;
             }
             std::fs::write(run.join("config.toml"), cfg.to_toml())?;
             (cfg, run.clone(), true)
         }
-        None => (prepare_run(args)?, args.out.clone(), false),
+        None => (prepare_run(&args.spec, &args.out)?, args.out.clone(), false),
     };
     let actors = args
         .actors

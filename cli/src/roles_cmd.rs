@@ -22,11 +22,19 @@ pub struct RunArgs {
     /// its config, the same for every process of the run.
     #[arg(long, env = "FETCHRL_RUN_ID")]
     pub run_id: Option<String>,
+    /// Seconds to wait for the run's config.toml to appear (written by `learner --init`).
+    #[arg(long, env = "FETCHRL_WAIT_CONFIG_S", default_value_t = 0)]
+    pub wait_config_s: u64,
 }
 
 impl RunArgs {
     pub fn load(&self) -> Result<(TrainConfig, u64)> {
         let path = self.run_dir.join("config.toml");
+        // A learner started beside us (compose, Kubernetes) may still be writing the config.
+        let deadline = std::time::Instant::now() + Duration::from_secs(self.wait_config_s);
+        while !path.exists() && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(200));
+        }
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("reading {}", path.display()))?;
         let cfg =
@@ -47,6 +55,16 @@ pub struct LearnerArgs {
     /// Continue from the run directory's checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Continue from the checkpoint when the run directory has one, else start afresh (for a
+    /// learner that its orchestrator restarts).
+    #[arg(long = "continue", env = "FETCHRL_CONTINUE", conflicts_with = "resume")]
+    pub continue_run: bool,
+    /// Start a fresh run: resolve the config from the flags below (or FETCHRL_* variables) and
+    /// write it into the run directory, as `fetchrl train` does for the processes it launches.
+    #[arg(long, env = "FETCHRL_INIT")]
+    pub init: bool,
+    #[command(flatten)]
+    pub spec: crate::train_cmd::RunSpec,
 }
 
 #[derive(Args)]
@@ -57,7 +75,7 @@ pub struct ActorArgs {
     #[arg(long, env = "FETCHRL_ACTOR_ID")]
     pub actor_id: Option<u32>,
     /// Environments stepped by this process.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, env = "FETCHRL_ENVS", default_value_t = 1)]
     pub envs: usize,
     /// Reach the learner over gRPC at this URL (e.g. http://10.0.0.5:50051) instead of iceoryx2
     /// shared memory on this host.
@@ -80,6 +98,21 @@ pub struct EvaluatorArgs {
     pub episodes: Option<usize>,
 }
 
+/// An actor id unique across hosts and containers (where every process may be pid 1): a hash of
+/// the host name and the pid. A restarted container keeps its host name, so it keeps its id.
+fn default_actor_id() -> u32 {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+        .unwrap_or_default();
+    // FNV-1a: stable across builds, unlike std's hasher.
+    let mut h: u32 = 0x811c_9dc5;
+    for b in host.trim().bytes().chain(std::process::id().to_le_bytes()) {
+        h = (h ^ u32::from(b)).wrapping_mul(0x0100_0193);
+    }
+    // Small ids stay free for `fetchrl train`'s own actors (0..N).
+    h | 0x8000_0000
+}
+
 /// SIGTERM and SIGINT set the returned flag; the roles check it between steps.
 pub fn shutdown_flag() -> Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
@@ -90,10 +123,21 @@ pub fn shutdown_flag() -> Result<Arc<AtomicBool>> {
 }
 
 pub fn learner(args: LearnerArgs) -> Result<()> {
+    let dir = &args.run.run_dir;
+    let has_checkpoint = checkpoint::dir_of(dir).join("state.json").exists();
+    let resume = args.resume || (args.continue_run && has_checkpoint);
+    if resume {
+        // The checkpoint's config is the run's: put it back in case a fresh --init overwrote it.
+        let cfg = checkpoint::load_config(dir)?;
+        std::fs::write(dir.join("config.toml"), cfg.to_toml())
+            .with_context(|| format!("writing {}", dir.join("config.toml").display()))?;
+    } else if args.init {
+        crate::train_cmd::prepare_run(&args.spec, dir)?;
+    }
     let (cfg, run_id) = args.run.load()?;
     let shutdown = shutdown_flag()?;
     let mut core = LearnerCore::new(cfg.clone())?;
-    if args.resume {
+    if resume {
         checkpoint::restore(&mut core, &args.run.run_dir)?;
         eprintln!("learner: resumed at epoch {}", core.counters().epoch);
     }
@@ -123,11 +167,66 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     Ok(())
 }
 
+/// The shared token of a gRPC learner: `--token-file`, else FETCHRL_TOKEN.
+pub(crate) fn read_token(file: Option<&Path>) -> Result<Option<String>> {
+    match file {
+        Some(p) => Ok(Some(
+            std::fs::read_to_string(p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .trim()
+                .to_string(),
+        )),
+        None => Ok(std::env::var("FETCHRL_TOKEN")
+            .ok()
+            .filter(|t| !t.is_empty())),
+    }
+}
+
+/// Asks a gRPC learner for its resolved config and run id (an actor on another host has no run
+/// directory of the learner's), retrying for `wait_s` while the learner starts; the config is
+/// written into this actor's run directory for the record.
+fn fetch_run_config(
+    url: &str,
+    token: Option<&str>,
+    ca: Option<&Path>,
+    run_dir: &Path,
+    wait_s: u64,
+) -> Result<(TrainConfig, u64)> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(wait_s);
+    let reply = loop {
+        let attempt = grpc::Client::connect_tls(url, token, ca).and_then(|mut c| c.run_config());
+        match attempt {
+            Ok(r) => break r,
+            Err(e) if std::time::Instant::now() >= deadline => {
+                return Err(e).with_context(|| format!("asking {url} for the run's config"))
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(500)),
+        }
+    };
+    let cfg = TrainConfig::from_toml(&reply.config_toml)
+        .with_context(|| format!("in the config served by {url}"))?;
+    std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    let path = run_dir.join("config.toml");
+    std::fs::write(&path, &reply.config_toml)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok((cfg, reply.run_id))
+}
+
 pub fn actor(args: ActorArgs) -> Result<()> {
-    let (cfg, run_id) = args.run.load()?;
+    let token = read_token(args.token_file.as_deref())?;
+    let (cfg, run_id) = match &args.learner {
+        Some(url) if !args.run.run_dir.join("config.toml").exists() => fetch_run_config(
+            url,
+            token.as_deref(),
+            args.tls_ca.as_deref(),
+            &args.run.run_dir,
+            args.run.wait_config_s,
+        )?,
+        _ => args.run.load()?,
+    };
     let shutdown = shutdown_flag()?;
     let assets = Assets::locate()?;
-    let actor_id = args.actor_id.unwrap_or_else(std::process::id);
+    let actor_id = args.actor_id.unwrap_or_else(default_actor_id);
     let opts = actor::ActorOptions {
         run_id,
         actor_id,
@@ -140,26 +239,13 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         replay: cfg.replay.clone(),
     };
     let mut link: Box<dyn transport::ActorLink> = match &args.learner {
-        Some(url) => {
-            let token = match &args.token_file {
-                Some(p) => Some(
-                    std::fs::read_to_string(p)
-                        .with_context(|| format!("reading {}", p.display()))?
-                        .trim()
-                        .to_string(),
-                ),
-                None => std::env::var("FETCHRL_TOKEN")
-                    .ok()
-                    .filter(|t| !t.is_empty()),
-            };
-            Box::new(grpc::GrpcLink::with_tls(
-                url,
-                token.as_deref(),
-                args.tls_ca.as_deref(),
-                actor_id,
-                shutdown.clone(),
-            )?)
-        }
+        Some(url) => Box::new(grpc::GrpcLink::with_tls(
+            url,
+            token.as_deref(),
+            args.tls_ca.as_deref(),
+            actor_id,
+            shutdown.clone(),
+        )?),
         None => Box::new(transport::IpcLink::open(
             &format!("actor-{actor_id}"),
             ipc_config(&cfg, run_id),

@@ -35,6 +35,10 @@ pub struct StatusArgs {
     /// Ask the learner to save a checkpoint now.
     #[arg(long, conflicts_with = "watch")]
     pub checkpoint: bool,
+    /// Only the gRPC health check (no token needed): exit 0 when serving, 1 otherwise. For
+    /// container health checks.
+    #[arg(long, conflicts_with_all = ["watch", "checkpoint", "stop"])]
+    pub health: bool,
 }
 
 fn address(args: &StatusArgs) -> Result<String> {
@@ -51,20 +55,15 @@ fn address(args: &StatusArgs) -> Result<String> {
     Ok("127.0.0.1:50051".into())
 }
 
-fn token(args: &StatusArgs) -> Result<Option<String>> {
-    if let Some(p) = &args.token_file {
-        let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        return Ok(Some(t.trim().to_string()));
-    }
-    Ok(std::env::var("FETCHRL_TOKEN")
-        .ok()
-        .filter(|t| !t.is_empty()))
-}
-
 pub fn run(args: StatusArgs) -> Result<()> {
     let addr = address(&args)?;
-    let token = token(&args)?;
+    let token = crate::roles_cmd::read_token(args.token_file.as_deref())?;
     let mut client = grpc::Client::connect_tls(&addr, token.as_deref(), args.tls_ca.as_deref())?;
+    if args.health {
+        anyhow::ensure!(client.healthy()?, "the learner at {addr} is not serving");
+        println!("serving");
+        return Ok(());
+    }
     if args.stop {
         let started = client.stop()?;
         println!(

@@ -10,32 +10,46 @@ use fetch_env::{Assets, Task};
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::{checkpoint, Preset, TrainConfig, Trainer};
 
-#[derive(Args)]
-pub struct TrainArgs {
-    #[arg(long, default_value = "push")]
+/// What a fresh run trains: preset, task, algorithm and every override. Shared by `train` and by
+/// `learner --init` (compose and Kubernetes start the learner directly), hence the env variables.
+#[derive(Args, Clone)]
+pub struct RunSpec {
+    #[arg(long, env = "FETCHRL_TASK", default_value = "push")]
     pub task: Task,
-    #[arg(long, default_value = "ddpg")]
+    #[arg(long, env = "FETCHRL_ALGO", default_value = "ddpg")]
     pub algo: Algo,
-    #[arg(long, default_value = "paper")]
+    #[arg(long, env = "FETCHRL_PRESET", default_value = "paper")]
     pub preset: Preset,
     /// A TOML file with any subset of the config's fields (applied over the preset).
-    #[arg(long)]
+    #[arg(long, env = "FETCHRL_CONFIG")]
     pub config: Option<String>,
-    /// Override any field: `--set agent.actor_lr=1e-3 --set replay.replay_k=8` (applied last).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Override any field: `--set agent.actor_lr=1e-3 --set replay.replay_k=8` (applied last;
+    /// FETCHRL_SET takes a space-separated list).
+    #[arg(
+        long = "set",
+        value_name = "KEY=VALUE",
+        env = "FETCHRL_SET",
+        value_delimiter = ' '
+    )]
     pub overrides: Vec<String>,
-    #[arg(long)]
+    #[arg(long, env = "FETCHRL_EPOCHS")]
     pub epochs: Option<usize>,
-    #[arg(long)]
+    #[arg(long, env = "FETCHRL_SEED")]
     pub seed: Option<u64>,
-    /// Threads for the learner's updates (default: all cores).
-    #[arg(long)]
+    /// Threads for the learner's updates (default: all cores, unless the config sets them).
+    #[arg(long, env = "FETCHRL_THREADS")]
     pub threads: Option<usize>,
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub spec: RunSpec,
     /// Run directory: config.toml, metrics.jsonl, checkpoint/.
     #[arg(long, default_value = "runs/latest")]
     pub out: PathBuf,
     /// Continue the run in this directory from its checkpoint.
-    #[arg(long, conflicts_with_all = ["config", "overrides"])]
+    #[arg(long)]
     pub resume: Option<PathBuf>,
     /// No progress bar; one line per epoch on stderr.
     #[arg(long)]
@@ -67,6 +81,10 @@ pub fn cores() -> usize {
 }
 
 pub fn train(args: TrainArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.resume.is_none() || (args.spec.config.is_none() && args.spec.overrides.is_empty()),
+        "--resume continues a run with its own config.toml: drop --config and --set"
+    );
     if !args.single_process {
         return crate::launch::train_distributed(&args);
     }
@@ -74,7 +92,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let (mut trainer, run) = match &args.resume {
         Some(run) => {
             let mut cfg = checkpoint::load_config(run)?;
-            if let Some(e) = args.epochs {
+            if let Some(e) = args.spec.epochs {
                 cfg.epochs = e;
             }
             let mut t = Trainer::new(cfg, &assets)?;
@@ -84,36 +102,46 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (t, run.clone())
         }
         None => {
-            let cfg = prepare_run(&args)?;
+            let cfg = prepare_run(&args.spec, &args.out)?;
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
     run_epochs(&mut trainer, &run, args.quiet)
 }
 
-/// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl`.
-pub fn prepare_run(args: &TrainArgs) -> Result<TrainConfig> {
-    let mut overrides = args.overrides.clone();
-    if let Some(e) = args.epochs {
+/// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
+/// `out`.
+pub fn prepare_run(spec: &RunSpec, out: &Path) -> Result<TrainConfig> {
+    // FETCHRL_SET is split on spaces: runs of them leave empty items, which say nothing.
+    let mut overrides: Vec<String> = spec
+        .overrides
+        .iter()
+        .filter(|o| !o.trim().is_empty())
+        .cloned()
+        .collect();
+    if let Some(e) = spec.epochs {
         overrides.push(format!("epochs={e}"));
     }
-    if let Some(s) = args.seed {
+    if let Some(s) = spec.seed {
         overrides.push(format!("seed={s}"));
     }
-    let threads = args.threads.unwrap_or_else(cores);
-    overrides.push(format!("agent.threads={threads}"));
-    let cfg = TrainConfig::resolve(
-        args.preset,
-        args.task,
-        args.algo,
-        args.config.as_deref(),
+    if let Some(t) = spec.threads {
+        overrides.push(format!("agent.threads={t}"));
+    }
+    // This host's cores sit under the file and `--set`, so a configured thread count wins.
+    let machine = [format!("agent.threads={}", cores())];
+    let cfg = TrainConfig::resolve_layers(
+        spec.preset,
+        spec.task,
+        spec.algo,
+        &machine,
+        spec.config.as_deref().filter(|c| !c.is_empty()),
         &overrides,
     )?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), cfg.to_toml())?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
     // A fresh run starts a fresh metrics file.
-    std::fs::write(args.out.join("metrics.jsonl"), "")?;
+    std::fs::write(out.join("metrics.jsonl"), "")?;
     Ok(cfg)
 }
 

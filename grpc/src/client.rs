@@ -25,6 +25,7 @@ pub enum ClientError {
 pub struct Client {
     rt: tokio::runtime::Runtime,
     inner: TrainingClient<tonic::service::interceptor::InterceptedService<Channel, Bearer>>,
+    channel: Channel,
 }
 
 #[derive(Clone)]
@@ -82,8 +83,21 @@ impl Client {
             ),
             None => None,
         };
-        let inner = TrainingClient::with_interceptor(channel, Bearer(bearer));
-        Ok(Client { rt, inner })
+        let inner = TrainingClient::with_interceptor(channel.clone(), Bearer(bearer));
+        Ok(Client { rt, inner, channel })
+    }
+
+    /// The standard gRPC health check of the learner's `Training` service: true when serving.
+    pub fn healthy(&mut self) -> Result<bool, ClientError> {
+        use tonic_health::pb::health_check_response::ServingStatus;
+        let mut health = tonic_health::pb::health_client::HealthClient::new(self.channel.clone());
+        let reply = self
+            .rt
+            .block_on(health.check(tonic_health::pb::HealthCheckRequest {
+                service: "fetchrl.v1.Training".into(),
+            }))?
+            .into_inner();
+        Ok(reply.status == ServingStatus::Serving as i32)
     }
 
     pub fn status(&mut self) -> Result<pb::Status, ClientError> {
@@ -101,7 +115,7 @@ impl Client {
         interval_ms: u32,
         mut f: impl FnMut(&pb::Status) -> bool,
     ) -> Result<(), ClientError> {
-        let Client { rt, inner } = self;
+        let Client { rt, inner, .. } = self;
         rt.block_on(async {
             let mut stream = inner
                 .watch_status(pb::WatchStatusRequest { interval_ms })
@@ -121,6 +135,14 @@ impl Client {
         Ok(self
             .rt
             .block_on(self.inner.save_checkpoint(pb::SaveCheckpointRequest {}))?
+            .into_inner())
+    }
+
+    /// The run's resolved config (TOML) and run id.
+    pub fn run_config(&mut self) -> Result<pb::RunConfig, ClientError> {
+        Ok(self
+            .rt
+            .block_on(self.inner.get_run_config(pb::GetRunConfigRequest {}))?
             .into_inner())
     }
 

@@ -67,6 +67,7 @@ pub struct RemoteOptions {
 
 struct Shared {
     status: Mutex<pb::Status>,
+    run_config: Mutex<Option<pb::RunConfig>>,
     control: Mutex<mpsc::Sender<Control>>,
     unauthenticated: AtomicU64,
 }
@@ -105,6 +106,7 @@ impl StatusServer {
         let (ctl_tx, ctl_rx) = mpsc::channel();
         let shared = Arc::new(Shared {
             status: Mutex::new(pb::Status::default()),
+            run_config: Mutex::new(None),
             control: Mutex::new(ctl_tx),
             unauthenticated: AtomicU64::new(0),
         });
@@ -171,10 +173,10 @@ impl StatusServer {
                             transport,
                             check.clone(),
                         ))
-                        .add_service(tonic::service::interceptor::InterceptedService::new(
-                            health,
-                            check.clone(),
-                        ))
+                        // Health answers without the token: orchestrators' probes
+                        // (Kubernetes' grpc probe, compose health checks) send none, and it
+                        // tells nothing beyond "serving".
+                        .add_service(health)
                         .add_service(tonic::service::interceptor::InterceptedService::new(
                             reflection, check,
                         ))
@@ -208,6 +210,18 @@ impl StatusServer {
         let mut s = self.shared.status.lock().unwrap_or_else(|p| p.into_inner());
         f(&mut s);
         s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+    }
+
+    /// What `GetRunConfig` answers: the run's resolved config and id.
+    pub fn set_run_config(&self, config_toml: String, run_id: u64) {
+        *self
+            .shared
+            .run_config
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()) = Some(pb::RunConfig {
+            config_toml,
+            run_id,
+        });
     }
 
     /// The queue of remote actors' episodes (taken once, by the learner loop).
@@ -379,5 +393,19 @@ impl Training for TrainingService {
             self.send(Control::Stop)?;
         }
         Ok(Response::new(pb::StopReply { stopping: !already }))
+    }
+
+    async fn get_run_config(
+        &self,
+        _: Request<pb::GetRunConfigRequest>,
+    ) -> Result<Response<pb::RunConfig>, RpcStatus> {
+        let cfg = self
+            .shared
+            .run_config
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        cfg.map(Response::new)
+            .ok_or_else(|| RpcStatus::unavailable("the learner has not published its config yet"))
     }
 }

@@ -185,9 +185,23 @@ impl TrainConfig {
         file: Option<&str>,
         overrides: &[String],
     ) -> Result<Self, ConfigError> {
+        Self::resolve_layers(preset, task, algo, &[], file, overrides)
+    }
+
+    /// As `resolve`, with `machine` overrides (e.g. threads = this host's cores) applied between
+    /// the preset and the file, so the file and the command line still win over them.
+    pub fn resolve_layers(
+        preset: Preset,
+        task: Task,
+        algo: Algo,
+        machine: &[String],
+        file: Option<&str>,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
         let base = Self::preset(preset, task, algo);
         let mut tree =
             toml::Value::try_from(&base).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        apply_overrides(&mut tree, machine)?;
         if let Some(path) = file {
             let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
                 path: path.into(),
@@ -200,16 +214,7 @@ impl TrainConfig {
                 })?;
             merge(&mut tree, layer);
         }
-        for o in overrides {
-            let (key, raw) = o
-                .split_once('=')
-                .ok_or_else(|| ConfigError::OverrideSyntax(o.clone()))?;
-            let value = parse_value(raw);
-            set_path(&mut tree, key.trim(), value).map_err(|message| ConfigError::Override {
-                key: key.into(),
-                message,
-            })?;
-        }
+        apply_overrides(&mut tree, overrides)?;
         let cfg: TrainConfig = tree
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Invalid(e.to_string()))?;
@@ -282,6 +287,21 @@ fn parse_value(raw: &str) -> toml::Value {
         .ok()
         .and_then(|mut t| t.remove("v"))
         .unwrap_or_else(|| toml::Value::String(raw.to_string()))
+}
+
+/// Applies `key=value` overrides in order.
+fn apply_overrides(tree: &mut toml::Value, overrides: &[String]) -> Result<(), ConfigError> {
+    for o in overrides {
+        let (key, raw) = o
+            .split_once('=')
+            .ok_or_else(|| ConfigError::OverrideSyntax(o.clone()))?;
+        let value = parse_value(raw);
+        set_path(tree, key.trim(), value).map_err(|message| ConfigError::Override {
+            key: key.into(),
+            message,
+        })?;
+    }
+    Ok(())
 }
 
 fn merge(base: &mut toml::Value, layer: toml::Value) {

@@ -178,7 +178,7 @@ pub fn serve(
 ) -> Result<ServeReport, Error> {
     let ipc_err = |e: transport::TransportError| Error::Config(format!("transport: {e}"));
     let ipc = Ipc::open("learner", opts.ipc).map_err(ipc_err)?;
-    let episodes_rx = ipc.episode_receiver().map_err(ipc_err)?;
+    let mut episodes_rx = transport::ipc::Inbox::new(ipc.episode_receiver().map_err(ipc_err)?);
     let weights_tx = ipc.weights_publisher().map_err(ipc_err)?;
     let epoch_tx = ipc.epoch_weights_publisher().map_err(ipc_err)?;
     let evals_rx = ipc.eval_receiver().map_err(ipc_err)?;
@@ -189,6 +189,9 @@ pub fn serve(
     let run_id = opts.ipc.run_id;
     let started = Instant::now();
     let mut grpc = start_grpc(&cfg, &opts.run_dir, &shape)?;
+    if let Some((server, _)) = &grpc {
+        server.set_run_config(cfg.to_toml(), run_id);
+    }
     let mut remote_rx = grpc.as_mut().and_then(|(server, _)| server.take_remote());
     let mut rates = Rates::new(&core);
     let mut last_losses = crate::core::EpochLosses::default();
@@ -419,12 +422,14 @@ pub fn serve(
     // Wait (bounded) for the evaluator's verdict on the last epoch, for the report and status.
     let final_epoch = core.counters().epoch;
     let deadline = Instant::now() + opts.final_eval_timeout;
+    let mut after_end = 0u64;
     while done && Instant::now() < deadline && !shutdown.load(Ordering::Relaxed) {
         drain_evals(&evals_rx, run_id, &mut report);
         if report.epochs >= final_epoch {
             break;
         }
         let _ = epoch_tx.update_connections();
+        after_end += discard_episodes(&mut episodes_rx);
         std::thread::sleep(Duration::from_millis(20));
     }
     if !done {
@@ -443,6 +448,17 @@ pub fn serve(
         if core.counters().episodes > 0 {
             checkpoint::save(&core, &opts.run_dir)?;
         }
+    }
+    // Farewell: actors waiting on a full queue get through, see the stop record between
+    // episodes and exit; without this they would wait for a learner that is gone.
+    let farewell = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < farewell {
+        let _ = weights_tx.update_connections();
+        after_end += discard_episodes(&mut episodes_rx);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if after_end > 0 {
+        eprintln!("learner: {after_end} episodes arrived after the run ended (not stored)");
     }
     report.episodes = core.counters().episodes;
     report.updates = core.agent().updates();
@@ -470,6 +486,15 @@ pub fn serve(
         std::thread::sleep(Duration::from_millis(300));
     }
     Ok(report)
+}
+
+/// Takes and drops every queued episode (the run has ended); returns how many.
+fn discard_episodes(rx: &mut transport::ipc::Inbox) -> u64 {
+    let mut n = 0;
+    while let Ok(true) = rx.receive(|_| {}) {
+        n += 1;
+    }
+    n
 }
 
 /// Starts the gRPC server when configured; writes the bound address to `run_dir/grpc.addr`.

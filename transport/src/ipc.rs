@@ -230,35 +230,38 @@ impl Sender {
     /// Delivers `bytes` to at least one receiver, waiting as long as it takes; fails only on
     /// shutdown or an iceoryx2 error.
     pub fn send(&self, bytes: &[u8]) -> Result<(), TransportError> {
+        // No receiver yet (learner starting or restarting): keep the record, retry.
+        while !self.try_send(bytes)? {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(())
+    }
+
+    /// One delivery attempt: waits on a full receiver queue as `send` does, but returns false at
+    /// once when no receiver is connected, so the caller can look elsewhere (has the run ended?)
+    /// before it retries.
+    pub fn try_send(&self, bytes: &[u8]) -> Result<bool, TransportError> {
         if bytes.len() > self.max {
             return Err(TransportError::TooLarge {
                 len: bytes.len(),
                 max: self.max,
             });
         }
-        loop {
-            if self.shutdown.load(Ordering::Relaxed) {
-                return Err(TransportError::Shutdown);
-            }
-            let sample = self
-                .publisher
-                .loan_slice_uninit(bytes.len())
-                .map_err(ipc("loan"))?;
-            let sample = sample.write_from_slice(bytes);
-            match sample.send() {
-                Ok(n) if n > 0 => return Ok(()),
-                // No receiver yet (learner starting or restarting): keep the record, retry.
-                Ok(_) => std::thread::sleep(Duration::from_millis(20)),
-                Err(_) if self.shutdown.load(Ordering::Relaxed) => {
-                    return Err(TransportError::Shutdown)
-                }
-                Err(e) => {
-                    return Err(TransportError::Ipc {
-                        what: "send",
-                        message: format!("{e:?}"),
-                    })
-                }
-            }
+        if self.shutdown.load(Ordering::Relaxed) {
+            return Err(TransportError::Shutdown);
+        }
+        let sample = self
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(ipc("loan"))?;
+        let sample = sample.write_from_slice(bytes);
+        match sample.send() {
+            Ok(n) => Ok(n > 0),
+            Err(_) if self.shutdown.load(Ordering::Relaxed) => Err(TransportError::Shutdown),
+            Err(e) => Err(TransportError::Ipc {
+                what: "send",
+                message: format!("{e:?}"),
+            }),
         }
     }
 }
@@ -301,6 +304,64 @@ impl Receiver {
             }
             None => Ok(false),
         }
+    }
+}
+
+/// Episodes from many publishers, taken in turn. iceoryx2 hands a subscriber's samples out
+/// publisher by publisher, so a learner reading one at a time would serve the first actor's queue
+/// whenever it is non-empty and starve the rest. The inbox instead takes everything queued (at
+/// most `episode_queue` per actor) in one sweep and hands it out before the next sweep, so every
+/// actor's queue is emptied once per sweep. Buffers are reused: nothing is allocated per episode
+/// once each slot has held a record.
+pub struct Inbox {
+    rx: Receiver,
+    slots: Vec<Vec<u8>>,
+    filled: usize,
+    next: usize,
+}
+
+impl Inbox {
+    pub fn new(rx: Receiver) -> Self {
+        Inbox {
+            rx,
+            slots: Vec::new(),
+            filled: 0,
+            next: 0,
+        }
+    }
+
+    /// Calls `f` with the next episode record, sweeping the queues when the last sweep is used
+    /// up; returns whether there was one.
+    pub fn receive(&mut self, f: impl FnOnce(&[u8])) -> Result<bool, TransportError> {
+        if self.next == self.filled {
+            self.next = 0;
+            self.filled = 0;
+            loop {
+                if self.filled == self.slots.len() {
+                    self.slots.push(Vec::new());
+                }
+                let slot = &mut self.slots[self.filled];
+                let got = self.rx.receive(|b| {
+                    slot.clear();
+                    slot.extend_from_slice(b);
+                })?;
+                if !got {
+                    break;
+                }
+                self.filled += 1;
+            }
+        }
+        if self.next == self.filled {
+            return Ok(false);
+        }
+        f(&self.slots[self.next]);
+        self.next += 1;
+        Ok(true)
+    }
+
+    /// Records taken from the queues but not yet handed out.
+    pub fn staged(&self) -> usize {
+        self.filled - self.next
     }
 }
 

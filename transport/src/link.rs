@@ -26,6 +26,9 @@ pub struct IpcLink {
     _ipc: Ipc,
     episodes: Sender,
     weights: Receiver,
+    /// Weights taken while waiting for a learner, handed out by the next `poll_weights`.
+    stash: Vec<u8>,
+    stashed: bool,
 }
 
 impl IpcLink {
@@ -41,16 +44,40 @@ impl IpcLink {
             _ipc: ipc,
             episodes,
             weights,
+            stash: Vec::new(),
+            stashed: false,
         })
     }
 }
 
 impl ActorLink for IpcLink {
     fn send_episode(&mut self, _sequence: u64, record: &[u8]) -> Result<(), TransportError> {
-        self.episodes.send(record)
+        while !self.episodes.try_send(record)? {
+            // No learner listens: it is starting, restarting, or done. A finished learner left
+            // a stop record behind; without one, keep the episode and wait.
+            let (stash, stashed) = (&mut self.stash, &mut self.stashed);
+            self.weights.receive_latest(|b| {
+                stash.clear();
+                stash.extend_from_slice(b);
+                *stashed = true;
+            })?;
+            if self.stashed && crate::wire::WeightsRecord::peek_stop(&self.stash) {
+                return Err(TransportError::Shutdown);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        Ok(())
     }
     fn poll_weights(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError> {
-        self.weights.receive_latest(|b| f(b))
+        if self.weights.receive_latest(|b| f(b))? {
+            self.stashed = false;
+            return Ok(true);
+        }
+        if std::mem::take(&mut self.stashed) {
+            f(&self.stash);
+            return Ok(true);
+        }
+        Ok(false)
     }
     fn throttled_ms(&self) -> u64 {
         self.episodes.throttled_ms()

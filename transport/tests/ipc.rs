@@ -108,3 +108,47 @@ fn two_runs_on_one_host_stay_apart() {
         "run b must see nothing of run a"
     );
 }
+
+/// Two actors that always have an episode ready must both be served: a plain subscriber would
+/// hand out the first publisher's queue whenever it is non-empty.
+#[test]
+fn the_inbox_serves_every_actor_in_turn() {
+    let run = unique_run();
+    let learner = Ipc::open("test-learner-fair", cfg(run)).unwrap();
+    let mut inbox = transport::ipc::Inbox::new(learner.episode_receiver().unwrap());
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let senders: Vec<_> = (0u32..2)
+        .map(|actor| {
+            let shutdown = shutdown.clone();
+            std::thread::spawn(move || {
+                let node = Ipc::open(&format!("test-actor-fair-{actor}"), cfg(run)).unwrap();
+                let tx = node.episode_sender(shutdown).unwrap();
+                // Until the learner shuts the run down: always an episode waiting.
+                while tx.send(&actor.to_le_bytes()).is_ok() {}
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut per_actor = [0usize; 2];
+    let mut taken = 0;
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while taken < 200 && std::time::Instant::now() < deadline {
+        let got = inbox
+            .receive(|b| per_actor[u32::from_le_bytes(b.try_into().unwrap()) as usize] += 1)
+            .unwrap();
+        if got {
+            taken += 1;
+            // A learner's update between episodes: the queues refill meanwhile.
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    shutdown.store(true, std::sync::atomic::Ordering::Relaxed);
+    for s in senders {
+        s.join().unwrap();
+    }
+    assert_eq!(taken, 200);
+    assert!(
+        per_actor.iter().all(|&n| n >= 60),
+        "both actors served, roughly equally: {per_actor:?}"
+    );
+}
