@@ -31,4 +31,13 @@ if [ $want_test -eq 1 ]; then
     "$venv/bin/pip" install --quiet --disable-pip-version-check "${reqs[@]/#/-r}"
     printf '%s' "$want" > "$venv/.requirements"
   fi
+  # The offline Kubernetes schema check of deploy/k8s (tests/deploy/manifests.sh).
+  dvenv="$here/.venv-deploy"
+  dreq="$here/tests/deploy/requirements.txt"
+  if [ ! -x "$dvenv/bin/kubernetes-validate" ] || [ "$(cat "$dreq")" != "$(cat "$dvenv/.requirements" 2>/dev/null)" ]; then
+    rm -rf "$dvenv"
+    python3 -m venv "$dvenv"
+    "$dvenv/bin/pip" install --quiet --disable-pip-version-check -r "$dreq"
+    cp "$dreq" "$dvenv/.requirements"
+  fi
 fi
