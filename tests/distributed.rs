@@ -205,3 +205,38 @@ fn two_runs_on_one_host_stay_apart() {
         "each run's evaluator saw its own weights"
     );
 }
+
+/// Without the launcher (as in compose), actors must leave by themselves when the run ends, even
+/// those waiting on a full learner queue, and the learner must not wait for them.
+#[test]
+fn actors_started_by_hand_leave_a_finished_run_on_their_own() {
+    let dir = run_dir("by-hand");
+    let mut sets = TINY.to_vec();
+    sets.push("epochs=3");
+    write_config(&dir, "reach", "ddpg", &sets);
+    let hex = "00000000feedbeef";
+    let mut learner = role(&dir, hex, "learner", &[], "learner.log");
+    let mut evaluator = role(&dir, hex, "evaluator", &[], "evaluator.log");
+    let mut actors: Vec<Proc> = (0..2)
+        .map(|i| role(&dir, hex, "actor", &[], &format!("actor-{i}.log")))
+        .collect();
+    for (name, p) in [("learner", &mut learner), ("evaluator", &mut evaluator)] {
+        let st = p.wait_for(Duration::from_secs(120));
+        assert!(
+            st.is_some_and(|s| s.success()),
+            "{name} did not finish: {}",
+            p.output()
+        );
+    }
+    for (i, a) in actors.iter_mut().enumerate() {
+        let st = a.wait_for(Duration::from_secs(20));
+        let log = a.output();
+        assert!(
+            st.is_some_and(|s| s.success()),
+            "actor {i} did not leave: {log}"
+        );
+        assert!(log.contains("run finished"), "actor {i}: {log}");
+        assert!(fetchrl_tests::episodes_sent(&log) > 0, "actor {i}: {log}");
+    }
+    assert_eq!(metrics(&dir).len(), 3);
+}

@@ -310,3 +310,101 @@ fn actors_on_two_other_hosts_train_with_the_learner_over_grpc() {
     assert_eq!(m[3]["episodes"], 24);
     assert!(l.output().contains("0 episodes refused"), "{}", l.output());
 }
+
+/// The orchestrated path (compose, Kubernetes): the learner resolves and writes its own config
+/// (`--init`), and an actor with an empty run directory gets it over gRPC (`GetRunConfig`). Health
+/// answers without the token; everything else still needs it.
+#[test]
+fn an_initialised_learner_serves_its_config_to_an_actor_with_nothing() {
+    let dir = run_dir("init-learner");
+    let actor_dir = run_dir("init-actor");
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let token = "init-test-token";
+    let token_file = actor_dir.join("token");
+    std::fs::write(&token_file, token).unwrap();
+    let mut args: Vec<String> = [
+        "--init",
+        "--task",
+        "reach",
+        "--algo",
+        "ddpg",
+        "--preset",
+        "baselines",
+        "--epochs",
+        "3",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    for s in TINY {
+        args.extend(["--set".to_string(), s.to_string()]);
+    }
+    args.extend(["--set".into(), format!("grpc.bind={addr}")]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut l = learner(&dir, &args, "learner.log", Some(token));
+    let d = dir.to_str().unwrap();
+    let _evaluator = Proc::spawn(
+        &["evaluator", "--run-dir", d, "--wait-config-s", "30"],
+        dir.join("evaluator.log"),
+    );
+
+    // Health without a token; status without one is refused.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let healthy = loop {
+        let out = Command::new(fetchrl_bin())
+            .args(["status", "--health", "--addr", &addr])
+            .env_remove("FETCHRL_TOKEN")
+            .output()
+            .unwrap();
+        if out.status.success() || Instant::now() > deadline {
+            break out;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(healthy.status.success(), "{}", l.output());
+    assert!(
+        status_json(&addr, None).is_none(),
+        "status without the token must be refused"
+    );
+
+    let mut actor = Proc::spawn(
+        &[
+            "actor",
+            "--run-dir",
+            actor_dir.to_str().unwrap(),
+            "--learner",
+            &format!("http://{addr}"),
+            "--token-file",
+            token_file.to_str().unwrap(),
+            "--wait-config-s",
+            "30",
+        ],
+        actor_dir.join("actor.log"),
+    );
+    let s = wait_status(&addr, Some(token), Duration::from_secs(60), |s| {
+        s["episodes"].as_u64().unwrap_or(0) > 0
+    });
+    assert_eq!(s["actors"][0]["transport"], "grpc", "{s}");
+    assert!(
+        l.wait_for(Duration::from_secs(120))
+            .expect("the learner finishes its 3 epochs")
+            .success(),
+        "{}",
+        l.output()
+    );
+    assert!(
+        actor
+            .wait_for(Duration::from_secs(30))
+            .expect("the actor leaves a finished run")
+            .success(),
+        "{}",
+        actor.output()
+    );
+    let served = std::fs::read_to_string(actor_dir.join("config.toml")).unwrap();
+    let written = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert_eq!(served, written, "the actor runs the learner's config");
+    let cfg = learner::TrainConfig::from_toml(&written).unwrap();
+    assert_eq!((cfg.epochs, cfg.episodes_per_epoch), (3, 6));
+    assert_eq!(metrics(&dir).len(), 3);
+}

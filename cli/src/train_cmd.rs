@@ -23,14 +23,9 @@ pub struct RunSpec {
     /// A TOML file with any subset of the config's fields (applied over the preset).
     #[arg(long, env = "FETCHRL_CONFIG")]
     pub config: Option<String>,
-    /// Override any field: `--set agent.actor_lr=1e-3 --set replay.replay_k=8` (applied last;
-    /// FETCHRL_SET takes a space-separated list).
-    #[arg(
-        long = "set",
-        value_name = "KEY=VALUE",
-        env = "FETCHRL_SET",
-        value_delimiter = ' '
-    )]
+    /// Override any field: `--set agent.actor_lr=1e-3 --set replay.replay_k=8` (applied last,
+    /// after those in FETCHRL_SET, a whitespace-separated list).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
     #[arg(long, env = "FETCHRL_EPOCHS")]
     pub epochs: Option<usize>,
@@ -112,12 +107,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
 pub fn prepare_run(spec: &RunSpec, out: &Path) -> Result<TrainConfig> {
-    // FETCHRL_SET is split on spaces: runs of them leave empty items, which say nothing.
-    let mut overrides: Vec<String> = spec
-        .overrides
-        .iter()
-        .filter(|o| !o.trim().is_empty())
-        .cloned()
+    // FETCHRL_SET (compose, Kubernetes) first, split on whitespace, then the command line's.
+    let env = std::env::var("FETCHRL_SET").unwrap_or_default();
+    let mut overrides: Vec<String> = env
+        .split_whitespace()
+        .map(str::to_owned)
+        .chain(spec.overrides.iter().cloned())
         .collect();
     if let Some(e) = spec.epochs {
         overrides.push(format!("epochs={e}"));

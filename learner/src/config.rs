@@ -360,6 +360,28 @@ mod tests {
     }
 
     #[test]
+    fn machine_defaults_sit_under_the_file_and_the_command_line() {
+        let dir = std::env::temp_dir().join(format!("fetchrl-cfg-m-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(&file, "[agent]\nthreads = 3\nbatch_size = 64\n").unwrap();
+        let machine = [
+            "agent.threads=2".to_string(),
+            "agent.batch_size=32".to_string(),
+        ];
+        let (p, t, a) = (Preset::Baselines, Task::Reach, Algo::Ddpg);
+        let bare = TrainConfig::resolve_layers(p, t, a, &machine, None, &[]).unwrap();
+        assert_eq!((bare.agent.threads, bare.agent.batch_size), (2, 32));
+        let f = file.to_str();
+        let filed = TrainConfig::resolve_layers(p, t, a, &machine, f, &[]).unwrap();
+        assert_eq!(filed.agent.threads, 3, "the file beats the machine default");
+        let set = ["agent.threads=1".to_string()];
+        let cli = TrainConfig::resolve_layers(p, t, a, &machine, f, &set).unwrap();
+        assert_eq!(cli.agent.threads, 1, "--set beats both");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn file_then_overrides_win() {
         let dir = std::env::temp_dir().join(format!("fetchrl-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
