@@ -10,7 +10,7 @@
 # Settings (environment variables of the `docker compose` command; all optional):
 #   FETCHRL_TASK, FETCHRL_ALGO, FETCHRL_PRESET, FETCHRL_EPOCHS, FETCHRL_SEED  what to train
 #   FETCHRL_SET        extra `key=value` overrides, space-separated (e.g. "agent.batch_size=512")
-#   FETCHRL_CONFIG     a TOML config inside the container (mount it: deploy/compose.override.yaml)
+#   FETCHRL_CONFIG_FILE  a TOML config file on the host: add -f deploy/compose.config-file.yaml
 #   FETCHRL_RUN        run name: metrics, config and checkpoints land in deploy/runs/$FETCHRL_RUN
 #   FETCHRL_RUNS       host directory (or volume) holding the runs (default deploy/runs)
 #   FETCHRL_GRPC_PUBLISH  host side of the learner's gRPC port (default 127.0.0.1:50051;

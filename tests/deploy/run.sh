@@ -29,7 +29,7 @@ marker=$work/started
 touch "$marker"
 fail() { echo "deploy test: FAILED: $*" >&2; "${compose[@]}" -p "$project" -f deploy/compose.yaml logs --tail 30 >&2 || true; exit 1; }
 cleanup() {
-  "${compose[@]}" -p "$project" -f deploy/compose.yaml --profile grpc down -v --remove-orphans > /dev/null 2>&1 || true
+  FETCHRL_CONFIG_FILE=${FETCHRL_CONFIG_FILE:-/dev/null} "${compose[@]}" -p "$project" -f deploy/compose.yaml --profile grpc down -v --remove-orphans > /dev/null 2>&1 || true
   docker image rm -f "$tag" > /dev/null 2>&1 || true
   rm -rf "$work"
 }
@@ -109,10 +109,14 @@ left=$(ls -A "$mnt" 2> /dev/null || sudo -n ls -A "$mnt")
 echo "deploy test: down leaves no containers, no iceoryx2 state, no shared memory; $(wc -l < "$work/runs/ipc/metrics.jsonl") epochs in metrics.jsonl"
 
 # --- gRPC actors (as on other hosts) -------------------------------------------------------------
-export FETCHRL_RUN=grpc
+# With a config file mounted too (deploy/compose.config-file.yaml).
+export FETCHRL_RUN=grpc FETCHRL_CONFIG_FILE=$work/run.toml
+printf '[agent]\nnoise_eps = 0.25\n' > "$FETCHRL_CONFIG_FILE"
+dc() { "${compose[@]}" -p "$project" -f deploy/compose.yaml -f deploy/compose.config-file.yaml "$@"; }
 dc --profile grpc up -d --scale actor=0 --scale actor-grpc=2 > /dev/null 2>&1 || fail "compose up (grpc profile)"
 wait_for 240 "len([a for a in s['actors'] if a['episodes'] > 0 and a['transport'] == 'grpc']) == 2 and s['latest_success'] is not None" > /dev/null \
   || fail "two gRPC actors delivering and a success rate reported"
-echo "deploy test: 2 gRPC actors deliver, success reported"
+grep -q '^noise_eps = 0.25$' "$work/runs/grpc/config.toml" || fail "the mounted config file was not applied"
+echo "deploy test: 2 gRPC actors deliver, success reported; the mounted config file applied"
 dc --profile grpc down -v > /dev/null 2>&1 || fail "compose down (grpc profile)"
 echo "deploy test: passed"
