@@ -239,4 +239,20 @@ fn actors_started_by_hand_leave_a_finished_run_on_their_own() {
         assert!(fetchrl_tests::episodes_sent(&log) > 0, "actor {i}: {log}");
     }
     assert_eq!(metrics(&dir).len(), 3);
+
+    // Resuming the finished run: over at once, for every process.
+    let mut again = vec![
+        role(&dir, hex, "learner", &["--resume"], "learner-2.log"),
+        role(&dir, hex, "evaluator", &[], "evaluator-2.log"),
+        role(&dir, hex, "actor", &[], "actor-2.log"),
+    ];
+    for p in again.iter_mut() {
+        let st = p.wait_for(Duration::from_secs(30));
+        assert!(
+            st.is_some_and(|s| s.success()),
+            "a process of the resumed, finished run did not leave: {}",
+            p.output()
+        );
+    }
+    assert_eq!(metrics(&dir).len(), 3, "nothing trained or evaluated twice");
 }

@@ -127,10 +127,14 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     let has_checkpoint = checkpoint::dir_of(dir).join("state.json").exists();
     let resume = args.resume || (args.continue_run && has_checkpoint);
     if resume {
-        // The checkpoint's config is the run's: put it back in case a fresh --init overwrote it.
-        let cfg = checkpoint::load_config(dir)?;
-        std::fs::write(dir.join("config.toml"), cfg.to_toml())
-            .with_context(|| format!("writing {}", dir.join("config.toml").display()))?;
+        // The run's config.toml stays as it is (`train --resume --epochs N` extends it there);
+        // only a lost one is recovered from the checkpoint.
+        let path = dir.join("config.toml");
+        if !path.exists() {
+            let cfg = checkpoint::load_config(dir)?;
+            std::fs::write(&path, cfg.to_toml())
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
     } else if args.init {
         crate::train_cmd::prepare_run(&args.spec, dir)?;
     }

@@ -142,7 +142,14 @@ pub fn run(
     let mut latest = WeightsRecord::default();
     let mut scratch = Episode::with_shape(shape);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let mut evaluated = 0usize;
+    // Epochs already in metrics.jsonl (a restarted evaluator, a resumed run) are not evaluated
+    // again, and a stop for one of them ends this evaluator too.
+    let mut evaluated = std::fs::read_to_string(&path)
+        .unwrap_or_default()
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<EpochMetrics>(l).ok())
+        .map_or(0, |m| m.epoch);
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {

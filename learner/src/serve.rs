@@ -224,17 +224,20 @@ pub fn serve(
         }
         weights_tx.publish(bytes).map_err(ipc_err)
     };
+    // A run resumed at or past its last epoch is over before it starts: say so at once, so actors
+    // and the evaluator leave instead of waiting for weights that never come.
+    let finished_before = core.counters().epoch >= cfg.epochs;
     publish(
         &core,
         version,
         core.counters().epoch as u32,
-        false,
+        finished_before,
         last_epoch_stats,
         &mut record,
         &mut bytes,
     )?;
 
-    let mut done = core.counters().epoch >= cfg.epochs;
+    let mut done = finished_before;
     while !done && !stopping && !shutdown.load(Ordering::Relaxed) {
         let mut busy = false;
         if core.updates_owed() > 0 {
@@ -423,7 +426,8 @@ pub fn serve(
     let final_epoch = core.counters().epoch;
     let deadline = Instant::now() + opts.final_eval_timeout;
     let mut after_end = 0u64;
-    while done && Instant::now() < deadline && !shutdown.load(Ordering::Relaxed) {
+    while done && !finished_before && Instant::now() < deadline && !shutdown.load(Ordering::Relaxed)
+    {
         drain_evals(&evals_rx, run_id, &mut report);
         if report.epochs >= final_epoch {
             break;
