@@ -241,7 +241,7 @@ fn actors_started_by_hand_leave_a_finished_run_on_their_own() {
     assert_eq!(metrics(&dir).len(), 3);
 
     // Resuming the finished run: over at once, for every process.
-    let mut again = vec![
+    let mut again = [
         role(&dir, hex, "learner", &["--resume"], "learner-2.log"),
         role(&dir, hex, "evaluator", &[], "evaluator-2.log"),
         role(&dir, hex, "actor", &[], "actor-2.log"),

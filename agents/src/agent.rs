@@ -94,7 +94,7 @@ impl Agent {
         let threads = Threads::new(cfg.threads);
         let b = cfg.batch_size;
         let shards = (0..cfg.threads)
-            .map(|_| Shard::new(&nets.actor, &nets.critics[0], b, cfg.action_dim))
+            .map(|_| Shard::new(&nets.actor, &nets.critics[0], b, cfg.action_dim, cfg.matmul))
             .collect();
         let grads = Grads {
             actor: vec![0.0; nets.actor.num_params()],

@@ -1,6 +1,6 @@
 //! Pieces the three algorithms share: the batch, per-thread scratch, critic inputs, TD targets.
 
-use mlp::{Mlp, Workspace};
+use mlp::{Matmul, Mlp, Workspace};
 use serde::Serialize;
 
 /// A training batch, already normalised: row i is (s_i, a_i, r_i, s'_i), the goal part of s.
@@ -78,13 +78,14 @@ pub(crate) struct ShardStats {
 }
 
 impl Shard {
-    pub fn new(actor: &Mlp, critic: &Mlp, rows: usize, action_dim: usize) -> Self {
+    pub fn new(actor: &Mlp, critic: &Mlp, rows: usize, action_dim: usize, matmul: Matmul) -> Self {
         let sa_dim = critic.input_dim();
+        let ws = |net: &Mlp| Workspace::new(net, rows).with_matmul(matmul);
         Shard {
-            actor: Workspace::new(actor, rows),
-            actor_aux: Workspace::new(actor, rows),
-            critic: [Workspace::new(critic, rows), Workspace::new(critic, rows)],
-            critic_target: [Workspace::new(critic, rows), Workspace::new(critic, rows)],
+            actor: ws(actor),
+            actor_aux: ws(actor),
+            critic: [ws(critic), ws(critic)],
+            critic_target: [ws(critic), ws(critic)],
             sa: vec![0.0; rows * sa_dim],
             sa_next: vec![0.0; rows * sa_dim],
             act: vec![0.0; rows * action_dim],

@@ -65,6 +65,9 @@ pub struct AgentConfig {
     pub batch_size: usize,
     /// Worker threads for one update (the batch is split across them).
     pub threads: usize,
+    /// Arithmetic of the learner's matrix products: `f32` (the reference) or `bf16` (AMX:
+    /// bf16 products, f32 sums and f32 weights; f32 on CPUs without AMX). Actors always run f32.
+    pub matmul: mlp::Matmul,
     /// Exploration (DDPG, TD3): std of Gaussian action noise. 0.2.
     pub noise_eps: f64,
     /// Exploration (DDPG, TD3): probability of a uniformly random action. 0.3.
@@ -139,6 +142,7 @@ impl Default for AgentConfig {
             action_l2: 1.0,
             batch_size: 256,
             threads: 1,
+            matmul: mlp::Matmul::F32,
             noise_eps: 0.2,
             random_eps: 0.3,
             td3: Td3Config::default(),

@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use agents::{Agent, AgentConfig, Algo, Batch};
 use anyhow::{Context, Result};
 use clap::Subcommand;
+use mlp::Matmul;
 use rand::{Rng, SeedableRng};
 
 #[derive(Subcommand)]
@@ -238,12 +239,31 @@ fn learner(
         cfg.hidden = h;
     }
     let mut agent = Agent::new(cfg.clone(), 0)?;
+    // The same update with AMX bf16 products, where this CPU has them, timed alongside.
+    let mut agent_bf16 = (Matmul::Bf16.effective() == Matmul::Bf16)
+        .then(|| {
+            Agent::new(
+                AgentConfig {
+                    matmul: Matmul::Bf16,
+                    ..cfg.clone()
+                },
+                0,
+            )
+        })
+        .transpose()?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
     let data = RandomBatch::new(&mut rng, batch, cfg.input_dim, cfg.action_dim);
     ours_round(&mut agent, &data, 20.min(updates));
-    let (mut ours, mut eager, mut fused) = (Vec::new(), Vec::new(), Vec::new());
+    if let Some(a) = agent_bf16.as_mut() {
+        ours_round(a, &data, 20.min(updates));
+    }
+    let (mut ours, mut eager, mut fused, mut bf16) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         ours.push(ours_round(&mut agent, &data, updates));
+        if let Some(a) = agent_bf16.as_mut() {
+            bf16.push(ours_round(a, &data, updates));
+        }
         if let Some(py) = &torch {
             eager.push(torch_round(py, &cfg, updates, false)?);
             fused.push(torch_round(py, &cfg, updates, true)?);
@@ -254,6 +274,7 @@ fn learner(
     let peak = fma_peak_gflops(threads);
     let torch_eager = (!eager.is_empty()).then(|| median(eager));
     let torch_fused = (!fused.is_empty()).then(|| median(fused));
+    let bf16_ms = (!bf16.is_empty()).then(|| median(bf16));
     let result = serde_json::json!({
         "algo": algo,
         "threads": threads,
@@ -268,6 +289,9 @@ fn learner(
         "torch_fused_adam_ms": torch_fused,
         "speedup_vs_torch_eager": torch_eager.map(|t| t / ms),
         "speedup_vs_torch_fused": torch_fused.map(|t| t / ms),
+        "bf16_ms_per_update": bf16_ms,
+        "bf16_speedup": bf16_ms.map(|b| ms / b),
+        "bf16_speedup_vs_torch_fused": bf16_ms.zip(torch_fused).map(|(b, t)| t / b),
     });
     if json {
         println!("{result}");
@@ -283,9 +307,19 @@ fn learner(
                 100.0 * gflops / p
             );
         }
+        match bf16_ms {
+            Some(b) => println!(
+                "  fetchrl bf16 (AMX) {b:>7.2} ms  ({:.2}× f32; bf16 products, f32 sums and weights)",
+                ms / b
+            ),
+            None => println!("  fetchrl bf16 (AMX)       -  (no AMX-BF16 on this CPU)"),
+        }
         if let (Some(e), Some(f)) = (torch_eager, torch_fused) {
             println!("  PyTorch eager      {e:>7.2} ms  (fetchrl {:.2}×)", e / ms);
             println!("  PyTorch fused Adam {f:>7.2} ms  (fetchrl {:.2}×)", f / ms);
+            if let Some(b) = bf16_ms {
+                println!("  PyTorch fused Adam vs fetchrl bf16: {:.2}×", f / b);
+            }
         }
     }
     Ok(())

@@ -6,14 +6,17 @@
 //! GEMM-based MLP matches PyTorch on one thread and has an allocation-free batch-1 path for actors.
 
 mod activation;
+pub mod amx;
 pub mod gaussian;
 pub mod io;
+mod matmul;
 mod net;
 pub mod optim;
 pub mod parallel;
 mod scalar;
 
 pub use activation::Activation;
+pub use matmul::Matmul;
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};
 pub use parallel::Threads;

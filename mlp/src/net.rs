@@ -5,7 +5,8 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::{Activation, Scalar};
+use crate::matmul::Gemm;
+use crate::{Activation, Matmul, Scalar};
 
 /// Shape of an MLP: layer widths from input to output and the activations.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -159,8 +160,9 @@ impl<T: Scalar> Mlp<T> {
             self.layers.len(),
             "workspace built for another net"
         );
+        let Workspace { outputs, gemm, .. } = ws;
         for (i, l) in self.layers.iter().enumerate() {
-            let (before, rest) = ws.outputs.split_at_mut(i);
+            let (before, rest) = outputs.split_at_mut(i);
             let input: &[T] = if i == 0 {
                 x
             } else {
@@ -173,7 +175,7 @@ impl<T: Scalar> Mlp<T> {
             // SAFETY: input is batch×fan_in, w is fan_out×fan_in, out is batch×fan_out, all in
             // bounds by construction; out is a distinct buffer.
             unsafe {
-                T::gemm(
+                gemm.run(
                     batch,
                     l.fan_in,
                     l.fan_out,
@@ -237,6 +239,7 @@ impl<T: Scalar> Mlp<T> {
             outputs,
             delta,
             delta_next,
+            gemm,
             ..
         } = ws;
         // delta = d_out ⊙ act'(output of the last layer)
@@ -260,7 +263,7 @@ impl<T: Scalar> Mlp<T> {
                 // SAFETY: cur is batch×fan_out (read transposed), input batch×fan_in, gw
                 // fan_out×fan_in; gw does not alias either.
                 unsafe {
-                    T::gemm(
+                    gemm.run(
                         l.fan_out,
                         batch,
                         l.fan_in,
@@ -301,7 +304,7 @@ impl<T: Scalar> Mlp<T> {
                 // dx = cur · W: (batch × out) · (out × in).
                 // SAFETY: shapes as stated; dx is a separate buffer from cur and w.
                 unsafe {
-                    T::gemm(
+                    gemm.run(
                         batch,
                         l.fan_out,
                         l.fan_in,
@@ -353,11 +356,11 @@ fn add_bias_and_activate<T: Scalar>(out: &mut [T], b: &[T], act: Activation) {
 fn scale_by_derivative<T: Scalar>(d: &mut [T], y: &[T], act: Activation) {
     match act {
         Activation::Identity => {}
-        Activation::Relu => d.iter_mut().zip(y).for_each(|(d, &y)| {
-            if y <= T::ZERO {
-                *d = T::ZERO;
-            }
-        }),
+        // A select, not a conditional store, so the loop vectorises.
+        Activation::Relu => d
+            .iter_mut()
+            .zip(y)
+            .for_each(|(d, &y)| *d = if y > T::ZERO { *d } else { T::ZERO }),
         Activation::Tanh => d.iter_mut().zip(y).for_each(|(d, &y)| *d *= T::ONE - y * y),
     }
 }
@@ -372,6 +375,8 @@ pub struct Workspace<T: Scalar = f32> {
     /// Backward scratch: the gradient at the current layer and the next one down.
     delta: Vec<T>,
     delta_next: Vec<T>,
+    /// The GEMM this workspace's passes run, with its packing buffers.
+    gemm: Gemm,
 }
 
 impl<T: Scalar> Workspace<T> {
@@ -386,7 +391,20 @@ impl<T: Scalar> Workspace<T> {
                 .collect(),
             delta: vec![T::ZERO; max_batch * width],
             delta_next: vec![T::ZERO; max_batch * width],
+            gemm: Gemm::default(),
         }
+    }
+
+    /// The same workspace running its products as `matmul` (falling back to f32 where the CPU
+    /// cannot; [`Workspace::matmul`] says what runs).
+    pub fn with_matmul(mut self, matmul: Matmul) -> Self {
+        self.gemm = Gemm::new(matmul);
+        self
+    }
+
+    /// The arithmetic that actually runs.
+    pub fn matmul(&self) -> Matmul {
+        self.gemm.kind()
     }
     pub fn max_batch(&self) -> usize {
         self.max_batch

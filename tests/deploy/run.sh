@@ -75,7 +75,8 @@ s=$(wait_for 240 "len([a for a in s['actors'] if a['episodes'] > 0 and a['transp
   || fail "two iceoryx2 actors delivering and a success rate reported"
 echo "deploy test: 2 iceoryx2 actors deliver, success reported ($(python3 -c "import json,sys; s=json.loads(sys.argv[1]); print('epoch', s['epoch'], 'success', s['latest_success'])" "$s")), $((SECONDS - t0)) s after up"
 
-victim=$(dc ps -q actor | head -n 1)
+# Read the whole list (a `head` could close the pipe early: SIGPIPE under pipefail).
+victim=$(dc ps -q actor | sed -n 1p)
 pid=$(docker inspect -f '{{.State.Pid}}' "$victim")
 episodes_before=$(python3 -c "import json,sys; print(json.loads(sys.argv[1])['episodes'])" "$s")
 # A crash, not a `docker stop` (which would suspend the restart policy): SIGKILL to the
