@@ -14,6 +14,10 @@ pub enum Preset {
     Paper,
     /// OpenAI baselines' HER: lr 1e-3, 3×256, α auto-tuned for SAC.
     Baselines,
+    /// `baselines` at the data-to-update ratio of baselines' multi-worker runs (batch 1024, 5
+    /// updates per episode instead of one worker's 40 × 256, which stalls on Push) with bf16
+    /// products on AMX: the quickest way we know to solve Push on a small machine.
+    Fast,
 }
 
 impl std::str::FromStr for Preset {
@@ -22,7 +26,10 @@ impl std::str::FromStr for Preset {
         match s {
             "paper" => Ok(Preset::Paper),
             "baselines" => Ok(Preset::Baselines),
-            _ => Err(format!("unknown preset {s:?}: expected paper or baselines")),
+            "fast" => Ok(Preset::Fast),
+            _ => Err(format!(
+                "unknown preset {s:?}: expected paper, baselines or fast"
+            )),
         }
     }
 }
@@ -155,8 +162,14 @@ impl TrainConfig {
     pub fn preset(preset: Preset, task: Task, algo: Algo) -> Self {
         let mut agent = match preset {
             Preset::Paper => AgentConfig::paper(algo),
-            Preset::Baselines => AgentConfig::baselines(algo),
+            Preset::Baselines | Preset::Fast => AgentConfig::baselines(algo),
         };
+        let mut updates_per_episode = 40;
+        if preset == Preset::Fast {
+            agent.batch_size = 1024;
+            agent.matmul = mlp::Matmul::Bf16;
+            updates_per_episode = 5;
+        }
         agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
         agent.action_dim = fetch_env::ACTION_DIM;
         TrainConfig {
@@ -165,7 +178,7 @@ impl TrainConfig {
             seed: 0,
             epochs: 400,
             episodes_per_epoch: 50,
-            updates_per_episode: 40,
+            updates_per_episode,
             eval_episodes: 10,
             checkpoint_every: 10,
             reward_type: RewardType::Sparse,
@@ -357,6 +370,11 @@ mod tests {
         let b = TrainConfig::preset(Preset::Baselines, Task::Reach, Algo::Ddpg);
         assert_eq!((b.agent.actor_lr, b.agent.input_dim), (1e-3, 13));
         assert_eq!(b.replay.replay_k, 4);
+        let f = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Td3);
+        assert_eq!(f.agent.actor_lr, 1e-3);
+        assert_eq!((f.agent.batch_size, f.updates_per_episode), (1024, 5));
+        assert_eq!(f.agent.matmul, mlp::Matmul::Bf16);
+        assert_eq!("fast".parse::<Preset>(), Ok(Preset::Fast));
     }
 
     #[test]

@@ -137,13 +137,40 @@ pub unsafe fn gemm_bf16(
         std::arch::asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly));
         for bi in (0..mb).step_by(2) {
             for bj in (0..nb).step_by(2) {
-                std::arch::asm!(
-                    "tilezero tmm0",
-                    "tilezero tmm1",
-                    "tilezero tmm2",
-                    "tilezero tmm3",
-                    options(nostack, nomem)
-                );
+                let (i0, j0) = (bi * TILE_M, bj * TILE_N);
+                // A whole 32×32 block of a row-major C with alpha 1 and beta 0 or 1 (forward,
+                // input gradients, accumulated weight gradients): the tiles start from C and go
+                // straight back to it.
+                let direct = alpha == 1.0
+                    && csc == 1
+                    && rsc > 0
+                    && (beta == 0.0 || beta == 1.0)
+                    && i0 + 2 * TILE_M <= m
+                    && j0 + 2 * TILE_N <= n;
+                let c_block = c.offset(i0 as isize * rsc + j0 as isize);
+                let c_stride = rsc as usize * std::mem::size_of::<f32>();
+                if direct && beta == 1.0 {
+                    std::arch::asm!(
+                        "tileloadd tmm0, [{c0} + {s}*1]",
+                        "tileloadd tmm1, [{c1} + {s}*1]",
+                        "tileloadd tmm2, [{c2} + {s}*1]",
+                        "tileloadd tmm3, [{c3} + {s}*1]",
+                        c0 = in(reg) c_block,
+                        c1 = in(reg) c_block.add(TILE_N),
+                        c2 = in(reg) c_block.offset(TILE_M as isize * rsc),
+                        c3 = in(reg) c_block.offset(TILE_M as isize * rsc).add(TILE_N),
+                        s = in(reg) c_stride,
+                        options(nostack, readonly)
+                    );
+                } else {
+                    std::arch::asm!(
+                        "tilezero tmm0",
+                        "tilezero tmm1",
+                        "tilezero tmm2",
+                        "tilezero tmm3",
+                        options(nostack, nomem)
+                    );
+                }
                 let a0 = packs.a.as_ptr().add(bi * kb * TILE_ELEMS);
                 let a1 = packs.a.as_ptr().add((bi + 1) * kb * TILE_ELEMS);
                 let b0 = packs.b.as_ptr().add(bj * kb * TILE_ELEMS);
@@ -166,6 +193,21 @@ pub unsafe fn gemm_bf16(
                         s = in(reg) stride,
                         options(nostack, readonly)
                     );
+                }
+                if direct {
+                    std::arch::asm!(
+                        "tilestored [{c0} + {s}*1], tmm0",
+                        "tilestored [{c1} + {s}*1], tmm1",
+                        "tilestored [{c2} + {s}*1], tmm2",
+                        "tilestored [{c3} + {s}*1], tmm3",
+                        c0 = in(reg) c_block,
+                        c1 = in(reg) c_block.add(TILE_N),
+                        c2 = in(reg) c_block.offset(TILE_M as isize * rsc),
+                        c3 = in(reg) c_block.offset(TILE_M as isize * rsc).add(TILE_N),
+                        s = in(reg) c_stride,
+                        options(nostack)
+                    );
+                    continue;
                 }
                 let out = acc.as_mut_ptr();
                 let tile = TILE_M * TILE_N;
@@ -602,7 +644,7 @@ mod tests {
                     let c0: Vec<f32> = (0..m * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
                     let sa = [(k, 1), (1, m), (2 * k, 2)][a_layout];
                     let sb = [(n, 1), (1, k), (2 * n, 2)][b_layout];
-                    for (alpha, beta) in [(1.0, 0.0), (0.5, 1.0)] {
+                    for (alpha, beta) in [(1.0, 0.0), (1.0, 1.0), (0.5, 1.0)] {
                         let mut c = if beta == 0.0 {
                             vec![f32::NAN; m * n]
                         } else {
