@@ -33,7 +33,7 @@ for algo in "${algos[@]}"; do
         args=(--single-process --threads "$2")
         label="one process, $2 thread(s)"
       else
-        args=(--actors 1 --threads 1)
+        args=(--actors 1)  # the learner then gets the 1 core the actor leaves
         label="learner + 1 actor + evaluator"
       fi
       "$bin" train "${args[@]}" --task push --algo "$algo" --preset paper --epochs 2 --seed 0 \

@@ -74,6 +74,9 @@ fn tail(path: &Path, lines: usize) -> String {
 }
 
 pub fn train_distributed(args: &TrainArgs) -> Result<()> {
+    let actors = args
+        .actors
+        .unwrap_or_else(|| cores().saturating_sub(1).max(1));
     let (cfg, run, resume): (TrainConfig, PathBuf, bool) = match &args.resume {
         Some(run) => {
             let mut cfg = checkpoint::load_config(run)?;
@@ -83,11 +86,14 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
             std::fs::write(run.join("config.toml"), cfg.to_toml())?;
             (cfg, run.clone(), true)
         }
-        None => (prepare_run(&args.spec, &args.out)?, args.out.clone(), false),
+        None => {
+            // The learner gets the cores the actors leave (one at least): on 2 cores, 1 actor and
+            // a 1-thread learner, not 3 busy threads on 2 cores.
+            let threads = cores().saturating_sub(actors).max(1);
+            let cfg = prepare_run(&args.spec, &args.out, threads)?;
+            (cfg, args.out.clone(), false)
+        }
     };
-    let actors = args
-        .actors
-        .unwrap_or_else(|| cores().saturating_sub(1).max(1));
     anyhow::ensure!(actors >= 1, "--actors must be at least 1");
     anyhow::ensure!(
         actors <= cfg.transport.max_actors,

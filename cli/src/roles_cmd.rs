@@ -136,7 +136,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
                 .with_context(|| format!("writing {}", path.display()))?;
         }
     } else if args.init {
-        crate::train_cmd::prepare_run(&args.spec, dir)?;
+        crate::train_cmd::prepare_run(&args.spec, dir, crate::train_cmd::cores())?;
     }
     let (cfg, run_id) = args.run.load()?;
     let shutdown = shutdown_flag()?;

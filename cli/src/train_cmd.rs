@@ -97,7 +97,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (t, run.clone())
         }
         None => {
-            let cfg = prepare_run(&args.spec, &args.out)?;
+            let cfg = prepare_run(&args.spec, &args.out, cores())?;
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
@@ -106,7 +106,9 @@ pub fn train(args: TrainArgs) -> Result<()> {
 
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
-pub fn prepare_run(spec: &RunSpec, out: &Path) -> Result<TrainConfig> {
+/// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
+/// for a learner alone; the cores the actors leave when they share the host).
+pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
     // FETCHRL_SET (compose, Kubernetes) first, split on whitespace, then the command line's.
     let env = std::env::var("FETCHRL_SET").unwrap_or_default();
     let mut overrides: Vec<String> = env
@@ -124,7 +126,7 @@ pub fn prepare_run(spec: &RunSpec, out: &Path) -> Result<TrainConfig> {
         overrides.push(format!("agent.threads={t}"));
     }
     // This host's cores sit under the file and `--set`, so a configured thread count wins.
-    let machine = [format!("agent.threads={}", cores())];
+    let machine = [format!("agent.threads={threads}")];
     let cfg = TrainConfig::resolve_layers(
         spec.preset,
         spec.task,
