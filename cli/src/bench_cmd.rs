@@ -175,7 +175,13 @@ fn ours_round(agent: &mut Agent, data: &RandomBatch, updates: usize) -> f64 {
     t0.elapsed().as_secs_f64() * 1e3 / updates as f64
 }
 
-fn torch_round(py: &PathBuf, cfg: &AgentConfig, updates: usize, fused: bool) -> Result<f64> {
+fn torch_round(
+    py: &PathBuf,
+    cfg: &AgentConfig,
+    updates: usize,
+    fused: bool,
+    bf16: bool,
+) -> Result<f64> {
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../tests/crosscheck/torch_bench.py"
@@ -203,6 +209,9 @@ fn torch_round(py: &PathBuf, cfg: &AgentConfig, updates: usize, fused: bool) -> 
     ]);
     if fused {
         cmd.arg("--fused");
+    }
+    if bf16 {
+        cmd.arg("--bf16");
     }
     let out = cmd
         .output()
@@ -257,16 +266,19 @@ fn learner(
     if let Some(a) = agent_bf16.as_mut() {
         ours_round(a, &data, 20.min(updates));
     }
-    let (mut ours, mut eager, mut fused, mut bf16) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut ours, mut eager, mut fused, mut bf16, mut torch_bf16) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         ours.push(ours_round(&mut agent, &data, updates));
         if let Some(a) = agent_bf16.as_mut() {
             bf16.push(ours_round(a, &data, updates));
         }
         if let Some(py) = &torch {
-            eager.push(torch_round(py, &cfg, updates, false)?);
-            fused.push(torch_round(py, &cfg, updates, true)?);
+            eager.push(torch_round(py, &cfg, updates, false, false)?);
+            fused.push(torch_round(py, &cfg, updates, true, false)?);
+            if agent_bf16.is_some() {
+                torch_bf16.push(torch_round(py, &cfg, updates, true, true)?);
+            }
         }
     }
     let ms = median(ours);
@@ -275,6 +287,7 @@ fn learner(
     let torch_eager = (!eager.is_empty()).then(|| median(eager));
     let torch_fused = (!fused.is_empty()).then(|| median(fused));
     let bf16_ms = (!bf16.is_empty()).then(|| median(bf16));
+    let torch_bf16_ms = (!torch_bf16.is_empty()).then(|| median(torch_bf16));
     let result = serde_json::json!({
         "algo": algo,
         "threads": threads,
@@ -292,6 +305,8 @@ fn learner(
         "bf16_ms_per_update": bf16_ms,
         "bf16_speedup": bf16_ms.map(|b| ms / b),
         "bf16_speedup_vs_torch_fused": bf16_ms.zip(torch_fused).map(|(b, t)| t / b),
+        "torch_bf16_autocast_ms": torch_bf16_ms,
+        "bf16_speedup_vs_torch_bf16": bf16_ms.zip(torch_bf16_ms).map(|(b, t)| t / b),
     });
     if json {
         println!("{result}");
@@ -317,8 +332,9 @@ fn learner(
         if let (Some(e), Some(f)) = (torch_eager, torch_fused) {
             println!("  PyTorch eager      {e:>7.2} ms  (fetchrl {:.2}×)", e / ms);
             println!("  PyTorch fused Adam {f:>7.2} ms  (fetchrl {:.2}×)", f / ms);
-            if let Some(b) = bf16_ms {
-                println!("  PyTorch fused Adam vs fetchrl bf16: {:.2}×", f / b);
+            if let (Some(b), Some(t)) = (bf16_ms, torch_bf16_ms) {
+                println!("  PyTorch bf16 autocast + fused Adam {t:>7.2} ms  (fetchrl bf16 {:.2}×)", t / b);
+                println!("  PyTorch fused Adam (f32) vs fetchrl bf16: {:.2}×", f / b);
             }
         }
     }

@@ -15,6 +15,8 @@ p.add_argument("--hidden", default="256,256,256")
 p.add_argument("--updates", type=int, default=200)
 p.add_argument("--input", type=int, default=28)
 p.add_argument("--fused", action="store_true")
+# bf16 autocast: PyTorch's own mixed precision (oneDNN uses AMX where the CPU has it).
+p.add_argument("--bf16", action="store_true")
 args = p.parse_args()
 torch.set_num_threads(args.threads)
 torch.manual_seed(0)
@@ -31,12 +33,14 @@ obs, next_obs = torch.rand(b, s) * 4 - 2, torch.rand(b, s) * 4 - 2
 act = (torch.rand(b, a) * 2 - 1)
 rew = -(torch.rand(b, 1) < 0.75).float()
 nn_, nc = torch.randn(b, a), torch.randn(b, a)
-for _ in range(20):
-    agent.update(obs, act, rew, next_obs, nn_, nc)
-t0 = time.perf_counter()
-for _ in range(args.updates):
-    nn_.normal_()
-    nc.normal_()
-    agent.update(obs, act, rew, next_obs, nn_, nc)
+autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16)
+with autocast:
+    for _ in range(20):
+        agent.update(obs, act, rew, next_obs, nn_, nc)
+    t0 = time.perf_counter()
+    for _ in range(args.updates):
+        nn_.normal_()
+        nc.normal_()
+        agent.update(obs, act, rew, next_obs, nn_, nc)
 ms = (time.perf_counter() - t0) * 1e3 / args.updates
 print(json.dumps({"ms_per_update": ms, "torch": torch.__version__, "threads": torch.get_num_threads()}))
