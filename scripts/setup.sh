@@ -8,7 +8,7 @@ want_test=0
 [ "${1:-}" = "--test" ] && want_test=1
 
 need=()
-for pkg in libmujoco-dev python3-venv iproute2 openssl; do
+for pkg in libmujoco-dev python3-venv iproute2 openssl fonts-dejavu-core; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -333,7 +333,10 @@ fn learner(
             println!("  PyTorch eager      {e:>7.2} ms  (fetchrl {:.2}×)", e / ms);
             println!("  PyTorch fused Adam {f:>7.2} ms  (fetchrl {:.2}×)", f / ms);
             if let (Some(b), Some(t)) = (bf16_ms, torch_bf16_ms) {
-                println!("  PyTorch bf16 autocast + fused Adam {t:>7.2} ms  (fetchrl bf16 {:.2}×)", t / b);
+                println!(
+                    "  PyTorch bf16 autocast + fused Adam {t:>7.2} ms  (fetchrl bf16 {:.2}×)",
+                    t / b
+                );
                 println!("  PyTorch fused Adam (f32) vs fetchrl bf16: {:.2}×", f / b);
             }
         }

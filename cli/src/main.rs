@@ -9,6 +9,7 @@ mod bench_cmd;
 mod dev_cmd;
 mod env_cmd;
 mod launch;
+mod plot_cmd;
 mod roles_cmd;
 mod status_cmd;
 mod train_cmd;
@@ -43,6 +44,8 @@ enum Command {
     Status(status_cmd::StatusArgs),
     /// Deterministic success rate of a checkpointed policy.
     Eval(train_cmd::EvalArgs),
+    /// Learning curves of runs (their metrics.jsonl) as an SVG.
+    Plot(plot_cmd::PlotArgs),
     /// Benchmarks of the learning engine.
     Bench {
         #[command(subcommand)]
@@ -66,6 +69,7 @@ fn main() -> ExitCode {
         Command::Bench { command } => bench_cmd::run(command),
         Command::Train(args) => train_cmd::train(args),
         Command::Eval(args) => train_cmd::eval(args),
+        Command::Plot(args) => plot_cmd::run(args),
         Command::Learner(args) => roles_cmd::learner(args),
         Command::Status(args) => status_cmd::run(args),
         Command::Actor(args) => roles_cmd::actor(args),
