@@ -1,6 +1,8 @@
+//! AMX bf16 GEMM against matrixmultiply's f32 sgemm on the learner's shapes and layouts:
+//! `cargo run --release -p mlp --example amx_speed` (needs an AMX-BF16 CPU).
 use std::time::Instant;
 fn main() {
-    assert!(mlp::amx::available());
+    assert!(mlp::amx::available(), "this CPU has no AMX-BF16 (or Linux did not grant it)");
     let mut packs = mlp::amx::Packs::default();
     for &(m, k, n, at, bt) in &[
         (256usize, 256usize, 256usize, false, true),
