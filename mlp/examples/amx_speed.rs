@@ -2,7 +2,10 @@
 //! `cargo run --release -p mlp --example amx_speed` (needs an AMX-BF16 CPU).
 use std::time::Instant;
 fn main() {
-    assert!(mlp::amx::available(), "this CPU has no AMX-BF16 (or Linux did not grant it)");
+    assert!(
+        mlp::amx::available(),
+        "this CPU has no AMX-BF16 (or Linux did not grant it)"
+    );
     let mut packs = mlp::amx::Packs::default();
     for &(m, k, n, at, bt) in &[
         (256usize, 256usize, 256usize, false, true),

@@ -62,17 +62,55 @@ impl<T: Scalar> Adam<T> {
         let (b1, b2) = (T::from_f64(c.beta1), T::from_f64(c.beta2));
         let (one_b1, one_b2) = (T::from_f64(1.0 - c.beta1), T::from_f64(1.0 - c.beta2));
         let eps = T::from_f64(c.eps);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
-            *m = b1 * *m + one_b1 * g;
-            *v = b2 * *v + one_b2 * g * g;
-            let denom = v.sqrt() / bc2_sqrt + eps;
-            *p -= step_size * (*m / denom);
+        let k = AdamStep {
+            step_size,
+            bc2_sqrt,
+            b1,
+            b2,
+            one_b1,
+            one_b2,
+            eps,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            unsafe { k.run_avx512(params, grads, &mut self.m, &mut self.v) };
+            return;
         }
+        k.run(params, grads, &mut self.m, &mut self.v);
+    }
+}
+
+/// The per-element Adam arithmetic, compiled twice: for the baseline target and with AVX-512
+/// (16 lanes instead of SSE's 4; the optimiser is a third of a batch-1024 update otherwise).
+/// Same operations in the same order, so both give the same bits.
+struct AdamStep<T> {
+    step_size: T,
+    bc2_sqrt: T,
+    b1: T,
+    b2: T,
+    one_b1: T,
+    one_b2: T,
+    eps: T,
+}
+
+impl<T: Scalar> AdamStep<T> {
+    #[inline(always)]
+    fn run(&self, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+            *m = self.b1 * *m + self.one_b1 * g;
+            *v = self.b2 * *v + self.one_b2 * g * g;
+            let denom = v.sqrt() / self.bc2_sqrt + self.eps;
+            *p -= self.step_size * (*m / denom);
+        }
+    }
+
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run_avx512(&self, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
+        self.run(params, grads, m, v)
     }
 }
 
