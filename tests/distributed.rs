@@ -256,3 +256,49 @@ fn actors_started_by_hand_leave_a_finished_run_on_their_own() {
     }
     assert_eq!(metrics(&dir).len(), 3, "nothing trained or evaluated twice");
 }
+
+#[test]
+fn a_second_local_run_takes_a_free_grpc_port_when_the_default_is_taken() {
+    // Another run (here: this listener) holds the default port; if something else already holds
+    // it, it is taken all the same.
+    let _holder = std::net::TcpListener::bind("127.0.0.1:50051");
+    let dir = run_dir("port");
+    let d = dir.to_str().unwrap();
+    let mut args = vec![
+        "train",
+        "--task",
+        "reach",
+        "--algo",
+        "ddpg",
+        "--preset",
+        "baselines",
+        "--epochs",
+        "1",
+        "--actors",
+        "1",
+        "--out",
+        d,
+        "--quiet",
+    ];
+    for s in TINY.iter().filter(|s| !s.starts_with("grpc.bind")) {
+        args.extend(["--set", s]);
+    }
+    let mut train = Proc::spawn(&args, dir.join("train.log"));
+    let status = train
+        .wait_for(Duration::from_secs(120))
+        .expect("train finishes");
+    assert!(status.success(), "{}", train.output());
+    assert!(
+        train
+            .output()
+            .contains("gRPC port 127.0.0.1:50051 is in use"),
+        "{}",
+        train.output()
+    );
+    let addr = std::fs::read_to_string(dir.join("grpc.addr")).unwrap();
+    let port: u16 = addr.trim().rsplit(':').next().unwrap().parse().unwrap();
+    assert_ne!(port, 50051, "{addr}");
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(config.contains("bind = \"127.0.0.1:0\""), "{config}");
+    assert_eq!(metrics(&dir).len(), 1);
+}

@@ -67,6 +67,28 @@ fn terminate(roles: &mut [Role]) {
     }
 }
 
+/// Several local runs at once (seeds side by side) must not collide on the default gRPC port: when
+/// it is taken and the run asked for nothing else, the learner takes a free port instead (recorded
+/// in config.toml; `fetchrl status --run-dir DIR` finds it in DIR/grpc.addr). An explicitly
+/// configured address is left alone, so a clash there still fails loudly.
+fn free_grpc_port(mut cfg: TrainConfig, run: &Path) -> Result<TrainConfig> {
+    let default = learner::GrpcConfig::default().bind;
+    if cfg.grpc.enabled
+        && cfg.grpc.bind == default
+        && std::net::TcpListener::bind(&cfg.grpc.bind).is_err()
+    {
+        cfg.grpc.bind = "127.0.0.1:0".into();
+        std::fs::write(run.join("config.toml"), cfg.to_toml())
+            .with_context(|| format!("writing {}", run.join("config.toml").display()))?;
+        eprintln!(
+            "gRPC port {default} is in use (another run?): this run's status goes to a free port; \
+             `fetchrl status --run-dir {}` finds it",
+            run.display()
+        );
+    }
+    Ok(cfg)
+}
+
 fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
@@ -100,6 +122,7 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         "--actors {actors} exceeds transport.max_actors = {} (raise it with --set transport.max_actors=N)",
         cfg.transport.max_actors
     );
+    let cfg = free_grpc_port(cfg, &run)?;
     let shutdown = shutdown_flag()?;
     let run_id = {
         let t = std::time::SystemTime::now()
