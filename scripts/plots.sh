@@ -10,8 +10,8 @@ r=results
 "$bin" plot $r/push-{ddpg,td3,sac}-paper $r/push-{ddpg,td3,sac}-baselines --smooth 10 \
   --title "Push, paper and baselines presets (40 updates of 256 per episode): success, 10-epoch mean" \
   --out $r/push-paper-baselines.svg
-solved=($r/push-ddpg-baselines-b1024 $r/push-td3-baselines-b1024 $r/push-ddpg-baselines-b1024-bf16)
-[ -f $r/push-sac-fast/metrics.jsonl ] && solved+=($r/push-sac-fast)
+solved=($r/push-ddpg-baselines-b1024 $r/push-td3-baselines-b1024 $r/push-ddpg-baselines-b1024-bf16
+  $r/push-ddpg-fast-seed1 $r/push-sac-fast)
 "$bin" plot "${solved[@]}" --smooth 10 \
   --title "Push, batch 1024 × 5 updates per episode: success, 10-epoch mean" --out $r/push-b1024.svg
 "$bin" plot "${solved[@]}" --smooth 10 --x wall-min \
