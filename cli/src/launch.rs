@@ -162,7 +162,7 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         roles.push(spawn(&format!("actor-{i}"), &a, &logs)?);
     }
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} threads) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
+        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s)) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads, run.display(), logs.display()
     );
 
