@@ -28,51 +28,53 @@ fn main() {
             (n as isize, 1)
         };
         let reps = 200;
-        let t = Instant::now();
-        for _ in 0..reps {
-            unsafe {
-                matrixmultiply::sgemm(
-                    m,
-                    k,
-                    n,
-                    1.0,
-                    a.as_ptr(),
-                    sa.0,
-                    sa.1,
-                    b.as_ptr(),
-                    sb.0,
-                    sb.1,
-                    0.0,
-                    c.as_mut_ptr(),
-                    n as isize,
-                    1,
-                )
+        // Mean seconds per call of `gemm` over `reps` calls.
+        let time = |gemm: &mut dyn FnMut()| {
+            let t = Instant::now();
+            for _ in 0..reps {
+                gemm();
             }
-        }
-        let f = t.elapsed().as_secs_f64() / reps as f64;
-        let t = Instant::now();
-        for _ in 0..reps {
-            unsafe {
-                mlp::amx::gemm_bf16(
-                    &mut packs,
-                    m,
-                    k,
-                    n,
-                    1.0,
-                    a.as_ptr(),
-                    sa.0,
-                    sa.1,
-                    b.as_ptr(),
-                    sb.0,
-                    sb.1,
-                    0.0,
-                    c.as_mut_ptr(),
-                    n as isize,
-                    1,
-                )
-            }
-        }
-        let g = t.elapsed().as_secs_f64() / reps as f64;
+            t.elapsed().as_secs_f64() / reps as f64
+        };
+        let (rsc, csc) = (n as isize, 1);
+        // SAFETY (both): the shapes and strides describe a, b and c exactly.
+        let f = time(&mut || unsafe {
+            matrixmultiply::sgemm(
+                m,
+                k,
+                n,
+                1.0,
+                a.as_ptr(),
+                sa.0,
+                sa.1,
+                b.as_ptr(),
+                sb.0,
+                sb.1,
+                0.0,
+                c.as_mut_ptr(),
+                rsc,
+                csc,
+            )
+        });
+        let g = time(&mut || unsafe {
+            mlp::amx::gemm_bf16(
+                &mut packs,
+                m,
+                k,
+                n,
+                1.0,
+                a.as_ptr(),
+                sa.0,
+                sa.1,
+                b.as_ptr(),
+                sb.0,
+                sb.1,
+                0.0,
+                c.as_mut_ptr(),
+                rsc,
+                csc,
+            )
+        });
         let fl = 2.0 * (m * k * n) as f64;
         println!("{m}x{k}x{n} at={at} bt={bt}: sgemm {:.1} us ({:.0} GF/s), amx {:.1} us ({:.0} GF/s) {:.2}x", f * 1e6, fl / f / 1e9, g * 1e6, fl / g / 1e9, f / g);
     }

@@ -34,8 +34,10 @@ fn detect() -> bool {
     let amx_bf16 = leaf7.edx & (1 << 22) != 0;
     let amx_tile = leaf7.edx & (1 << 24) != 0;
     let osxsave = leaf1.ecx & (1 << 27) != 0;
-    // The packing converts with AVX512-BF16, which every AMX-BF16 CPU has; ask anyway.
-    if !(amx_bf16 && amx_tile && osxsave && is_x86_feature_detected!("avx512bf16")) {
+    // The packing converts with AVX512-BF16 and interleaves with AVX512-BW, which every AMX-BF16
+    // CPU has; ask anyway.
+    let packing = is_x86_feature_detected!("avx512bf16") && is_x86_feature_detected!("avx512bw");
+    if !(amx_bf16 && amx_tile && osxsave && packing) {
         return false;
     }
     // XCR0 bits 17 (XTILECFG) and 18 (XTILEDATA): the OS manages the tile state.
