@@ -47,6 +47,8 @@ pub struct ActorReport {
     pub episodes: u64,
     pub weight_updates: u64,
     pub throttled_ms: u64,
+    /// Weights records that failed to decode: refused and skipped, the previous weights kept.
+    pub refused_weights: u64,
     /// True when the learner said the run is over (as opposed to a termination signal).
     pub run_finished: bool,
 }
@@ -70,19 +72,16 @@ pub fn run(
 
     // The first weights, however long the learner takes to start.
     let mut record = WeightsRecord::default();
+    let mut report = ActorReport::default();
     let mut have = false;
     while !have {
         if shutdown.load(Ordering::Relaxed) {
-            return Ok(ActorReport::default());
+            return Ok(report);
         }
-        let mut err = None;
         link.poll_weights(&mut |b| match record.decode_into(b) {
             Ok(()) => have = true,
-            Err(e) => err = Some(e.to_string()),
+            Err(e) => refuse(&mut report, &e),
         })?;
-        if let Some(e) = err {
-            return Err(ActorError::Weights(e));
-        }
         if !have {
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -92,10 +91,7 @@ pub fn run(
     let mut norm = Normalizers::new(&shape, &opts.replay);
     apply(&record, &mut policy, &mut norm).map_err(ActorError::Weights)?;
     let mut version = record.version;
-    let mut report = ActorReport {
-        weight_updates: 1,
-        ..Default::default()
-    };
+    report.weight_updates = 1;
     if record.stop {
         report.run_finished = true;
         return Ok(report);
@@ -153,7 +149,8 @@ pub fn run(
                     }
                 }
                 Ok(()) => stop = record.stop,
-                Err(e) => bad = Some(e.to_string()),
+                // A corrupt record is skipped: the next broadcast replaces it.
+                Err(e) => refuse(&mut report, &e),
             })?;
             if let Some(e) = bad {
                 return Err(ActorError::Weights(e));
@@ -166,4 +163,10 @@ pub fn run(
     }
     report.throttled_ms = link.throttled_ms();
     Ok(report)
+}
+
+/// Counts and reports a weights record that failed to decode; the actor keeps its weights.
+fn refuse(report: &mut ActorReport, e: &dyn std::fmt::Display) {
+    report.refused_weights += 1;
+    eprintln!("actor: refused a weights record ({e}); keeping the previous weights");
 }

@@ -37,6 +37,9 @@ fn ipc<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportErr
     }
 }
 
+/// Samples a last-value subscriber may hold at once: the newest so far and the next one.
+const LATEST_BORROWS: usize = 2;
+
 /// Epoch-end weight records a subscriber keeps queued.
 const EPOCH_QUEUE: usize = 8;
 
@@ -118,7 +121,8 @@ impl Ipc {
             .max_subscribers(subscribers)
             .history_size(1)
             .subscriber_max_buffer_size(buffer)
-            .subscriber_max_borrowed_samples(1)
+            // `Receiver::receive_latest` holds the newest record while it takes the next one.
+            .subscriber_max_borrowed_samples(LATEST_BORROWS)
             .enable_safe_overflow(true)
             .max_nodes(self.cfg.max_actors + 8)
             .open_or_create()
@@ -291,10 +295,14 @@ impl Receiver {
         }
     }
 
-    /// Calls `f` with only the newest pending record (older ones are skipped).
+    /// Calls `f` with only the newest pending record (older ones are skipped). It holds at most
+    /// two samples at once — the newest so far while it takes the next — so it works only on
+    /// services that allow `LATEST_BORROWS` (the last-value ones); with a limit of one, a record
+    /// arriving between the two receives was an `ExceedsMaxBorrows` error (issue 11).
     pub fn receive_latest(&self, f: impl FnOnce(&[u8])) -> Result<bool, TransportError> {
         let mut last = None;
         while let Some(sample) = self.subscriber.receive().map_err(ipc("receive"))? {
+            // Assigning drops the older sample only after the newer is taken: two borrowed.
             last = Some(sample);
         }
         match last {

@@ -152,3 +152,30 @@ fn the_inbox_serves_every_actor_in_turn() {
         "both actors served, roughly equally: {per_actor:?}"
     );
 }
+
+/// Regression (issue 11): an actor died with `iceoryx2 receive: ExceedsMaxBorrows` when a record
+/// arrived while `receive_latest` still held the one before (on a busy machine, a new weights
+/// record landing between its two receives). A queue holding several records reaches that state
+/// without depending on timing: the evaluator's epoch-weights queue keeps 8.
+#[test]
+fn receive_latest_survives_more_than_one_pending_record() {
+    let run = unique_run() ^ 4;
+    let learner = Ipc::open("test-learner-borrow", cfg(run)).unwrap();
+    let evaluator = Ipc::open("test-evaluator-borrow", cfg(run)).unwrap();
+    let epochs = learner.epoch_weights_publisher().unwrap();
+    let sub = evaluator.epoch_weights_subscriber().unwrap();
+    epochs.update_connections().unwrap();
+    for v in 10u64..14 {
+        epochs.publish(&v.to_le_bytes()).unwrap();
+    }
+    let mut newest = None;
+    let got = sub
+        .receive_latest(|b| newest = Some(u64::from_le_bytes(b.try_into().unwrap())))
+        .expect("four pending records must not exceed the borrow limit");
+    assert!(got);
+    assert_eq!(newest, Some(13), "the newest of the queue");
+    assert!(
+        !sub.receive_latest(|_| {}).unwrap(),
+        "the older ones were skipped, not left queued"
+    );
+}

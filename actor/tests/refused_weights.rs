@@ -1,0 +1,92 @@
+//! An actor never dies on what it receives: a corrupt weights record is refused, counted and
+//! skipped, and the actor goes on with the weights it has (issue 11).
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use actor::{ActorOptions, ActorReport};
+use fetch_env::{Assets, RewardType, Task};
+use transport::wire::{WeightsRecord, ALGO_DDPG};
+use transport::{ActorLink, TransportError};
+
+/// A link that hands out a script of weights records, one per poll, and keeps the episodes.
+struct ScriptedLink {
+    script: Vec<Vec<u8>>,
+    episodes: u64,
+}
+
+impl ActorLink for ScriptedLink {
+    fn send_episode(&mut self, _sequence: u64, _record: &[u8]) -> Result<(), TransportError> {
+        self.episodes += 1;
+        Ok(())
+    }
+    fn poll_weights(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError> {
+        if self.script.is_empty() {
+            return Ok(false);
+        }
+        f(&self.script.remove(0));
+        Ok(true)
+    }
+    fn throttled_ms(&self) -> u64 {
+        0
+    }
+    fn name(&self) -> &'static str {
+        "scripted"
+    }
+}
+
+fn weights(version: u64, stop: bool) -> Vec<u8> {
+    let (obs, goal) = (Task::Reach.obs_dim(), fetch_env::GOAL_DIM);
+    let sizes = vec![(obs + goal) as u32, 8, fetch_env::ACTION_DIM as u32];
+    let params = sizes
+        .windows(2)
+        .map(|w| (w[0] as usize + 1) * w[1] as usize)
+        .sum();
+    let rec = WeightsRecord {
+        version,
+        stop,
+        algo: ALGO_DDPG,
+        sizes,
+        params: vec![0.01; params],
+        obs_mean: vec![0.0; obs],
+        obs_std: vec![1.0; obs],
+        goal_mean: vec![0.0; goal],
+        goal_std: vec![1.0; goal],
+        ..Default::default()
+    };
+    let mut b = Vec::new();
+    rec.encode(&mut b);
+    b
+}
+
+#[test]
+fn corrupt_weights_records_are_refused_and_the_actor_goes_on() {
+    let assets = Assets::locate().expect("Fetch assets (scripts/fetch-assets.sh)");
+    let good = weights(1, false);
+    let mut truncated = weights(2, false);
+    truncated.truncate(truncated.len() / 2);
+    let mut link = ScriptedLink {
+        // Before the first weights, after the first episode, then the run's stop.
+        script: vec![b"not weights".to_vec(), good, truncated, weights(3, true)],
+        episodes: 0,
+    };
+    let opts = ActorOptions {
+        run_id: 0,
+        actor_id: 0,
+        task: Task::Reach,
+        reward_type: RewardType::Sparse,
+        seed: 0,
+        envs: 1,
+        noise_eps: 0.2,
+        random_eps: 0.3,
+        replay: replay::ReplayConfig::default(),
+    };
+    let report: ActorReport =
+        actor::run(&mut link, &opts, &assets, Arc::new(AtomicBool::new(false)))
+            .expect("the actor survives corrupt records");
+    assert_eq!(report.refused_weights, 2);
+    assert!(report.run_finished, "the stop record after them was obeyed");
+    assert_eq!(report.episodes, 2, "one episode after each usable poll");
+    assert_eq!(link.episodes, 2);
+    assert_eq!(report.weight_updates, 2, "the first weights and the stop's");
+}
