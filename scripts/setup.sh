@@ -8,7 +8,8 @@ want_test=0
 [ "${1:-}" = "--test" ] && want_test=1
 
 need=()
-for pkg in libmujoco-dev python3-venv iproute2 openssl fonts-dejavu-core; do
+# libegl1 libegl-mesa0 libgl1-mesa-dri: offscreen rendering (videos) on Mesa's software rasteriser.
+for pkg in libmujoco-dev python3-venv iproute2 openssl fonts-dejavu-core libegl1 libegl-mesa0 libgl1-mesa-dri; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
@@ -22,12 +23,13 @@ fi
 
 if [ $want_test -eq 1 ]; then
   venv="$here/.venv-ref"
-  reqs=("$here/tests/conformance/requirements.txt" "$here/tests/crosscheck/requirements.txt")
+  reqs=("$here/tests/conformance/requirements.txt" "$here/tests/crosscheck/requirements.txt"
+        "$here/tests/viewers/requirements.txt")
   want=$(cat "${reqs[@]}")
   if [ ! -x "$venv/bin/python" ] || [ "$want" != "$(cat "$venv/.requirements" 2>/dev/null)" ]; then
-    echo "setup: creating the Python reference venv in $venv (gymnasium-robotics, mujoco, torch)"
-    rm -rf "$venv"
-    python3 -m venv "$venv"
+    # pip installs what the pins add or change; a venv that is missing is made first.
+    echo "setup: preparing the Python reference venv in $venv (gymnasium-robotics, mujoco, torch, tensorboard)"
+    [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
     "$venv/bin/pip" install --quiet --disable-pip-version-check "${reqs[@]/#/-r}"
     printf '%s' "$want" > "$venv/.requirements"
   fi

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
-# the conformance run against gymnasium-robotics, the update cross-check against PyTorch, and the
+# the conformance run against gymnasium-robotics, the update cross-check against PyTorch, the
+# readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics, a GIF decoder), and the
 # compose deployment on this host's Docker Engine (skipped, saying why, when there is none).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -10,5 +11,6 @@ cargo build --release --locked
 cargo test --workspace --release --locked
 tests/conformance/run.sh
 tests/crosscheck/run.sh
+tests/viewers/run.sh
 tests/deploy/manifests.sh
 tests/deploy/run.sh

@@ -6,4 +6,4 @@ pub mod rollout;
 pub mod weights;
 
 pub use process::{run, ActorError, ActorOptions, ActorReport};
-pub use rollout::{eval_seed, run_episode};
+pub use rollout::{eval_seed, run_episode, run_episode_observed};

@@ -19,8 +19,36 @@ pub fn run_episode(
     mode: ActMode,
     episode: &mut Episode,
 ) -> f64 {
+    run_episode_observed(
+        env,
+        policy,
+        norm,
+        input,
+        rng,
+        seed,
+        mode,
+        episode,
+        &mut |_, _| {},
+    )
+}
+
+/// [`run_episode`], calling `observe(env, is_success)` after the reset (`false`) and after every
+/// step, e.g. to render frames.
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode_observed(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    input: &mut [f32],
+    rng: &mut Pcg64,
+    seed: u64,
+    mode: ActMode,
+    episode: &mut Episode,
+    observe: &mut dyn FnMut(&mut FetchEnv, bool),
+) -> f64 {
     episode.clear();
     let mut obs = env.reset(Some(seed));
+    observe(env, false);
     let goal = obs.desired_goal.map(|x| x as f32);
     let mut o32 = [0.0f32; fetch_env::MAX_OBS_DIM];
     let dim = obs.obs_dim;
@@ -37,6 +65,7 @@ pub fn run_episode(
         norm.input(&o32[..dim], &goal, input);
         policy.act(input, mode, rng, &mut action);
         let step = env.step_f32(action);
+        observe(env, step.is_success);
         episode.actions.extend_from_slice(&action);
         episode
             .success

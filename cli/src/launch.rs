@@ -96,6 +96,7 @@ fn tail(path: &Path, lines: usize) -> String {
 }
 
 pub fn train_distributed(args: &TrainArgs) -> Result<()> {
+    let started = Instant::now();
     let actors = args
         .actors
         .unwrap_or_else(|| cores().saturating_sub(1).max(1));
@@ -253,13 +254,5 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     if let Some(f) = failure {
         bail!("training stopped: {f}");
     }
-    let metrics = run.join("metrics.jsonl");
-    if let Some(line) = std::fs::read_to_string(&metrics)
-        .ok()
-        .and_then(|t| t.lines().last().map(str::to_owned))
-    {
-        eprintln!("last epoch: {line}");
-    }
-    eprintln!("done: {} (metrics in {})", run.display(), metrics.display());
-    Ok(())
+    crate::train_cmd::summarise(&run, started.elapsed(), args.json)
 }

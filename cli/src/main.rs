@@ -13,6 +13,7 @@ mod plot_cmd;
 mod roles_cmd;
 mod status_cmd;
 mod train_cmd;
+mod video;
 
 #[derive(Parser)]
 #[command(

@@ -1,6 +1,5 @@
 //! `fetchrl train` (single process for now) and `fetchrl eval`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use agents::Algo;
@@ -58,6 +57,10 @@ pub struct TrainArgs {
     /// Environments per actor process.
     #[arg(long, default_value_t = 1)]
     pub envs_per_actor: usize,
+    /// End with one JSON object on stdout (the last epoch, best success, run directory) instead
+    /// of the summary for people.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]
@@ -67,6 +70,14 @@ pub struct EvalArgs {
     pub checkpoint: PathBuf,
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
+    /// Also render the test episodes into this video (`.gif`, or `.mp4` with ffmpeg on PATH):
+    /// MuJoCo's renderer offscreen (EGL; Mesa's software rasteriser without a GPU), the
+    /// gymnasium-robotics Fetch camera, a green/red bar on top while the goal is/isn't reached.
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Video frame width and height in pixels (gymnasium renders 480).
+    #[arg(long, default_value_t = 480)]
+    pub video_size: usize,
 }
 
 pub fn cores() -> usize {
@@ -101,7 +112,70 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
-    run_epochs(&mut trainer, &run, args.quiet)
+    let started = std::time::Instant::now();
+    run_epochs(&mut trainer, &run, args.quiet)?;
+    summarise(&run, started.elapsed(), args.json)
+}
+
+/// The end of `train`: what the run reached, where it is, and what to run next (or, with
+/// `--json`, the same as one JSON object on stdout).
+pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()> {
+    let text = std::fs::read_to_string(run.join("metrics.jsonl"))
+        .with_context(|| format!("reading {}", run.join("metrics.jsonl").display()))?;
+    let epochs: Vec<learner::EpochMetrics> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let best = epochs.iter().max_by(|a, b| {
+        a.success_rate
+            .total_cmp(&b.success_rate)
+            .then(b.epoch.cmp(&a.epoch))
+    });
+    let last = epochs.last();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "run_dir": run,
+                "epochs": last.map(|m| m.epoch),
+                "last": last,
+                "best_success_rate": best.map(|m| m.success_rate),
+                "best_epoch": best.map(|m| m.epoch),
+                "wall_s": took.as_secs_f64(),
+            })
+        );
+        return Ok(());
+    }
+    let Some(last) = last else {
+        eprintln!("no epoch finished; run directory {}", run.display());
+        return Ok(());
+    };
+    let best = best.expect("a last epoch implies a best one");
+    let r = run.display();
+    eprintln!(
+        "\ntrained {} epochs ({} env steps, {} updates) in {:.1} min this session, {:.1} min in all",
+        last.epoch,
+        last.env_steps,
+        last.updates,
+        took.as_secs_f64() / 60.0,
+        last.wall_s / 60.0
+    );
+    eprintln!(
+        "  success (deterministic test episodes): last {:.2}, best {:.2} at epoch {}",
+        last.success_rate, best.success_rate, best.epoch
+    );
+    eprintln!("  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, logs)");
+    eprintln!("next:");
+    eprintln!(
+        "  fetchrl eval --checkpoint {r} --episodes 100        # success over 100 new episodes"
+    );
+    eprintln!("  fetchrl eval --checkpoint {r} --episodes 3 --video {r}/policy.gif");
+    eprintln!("  fetchrl plot {r} --out {r}/curve.svg");
+    eprintln!(
+        "  tensorboard --logdir {}",
+        run.parent().unwrap_or(run).display()
+    );
+    Ok(())
 }
 
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
@@ -144,11 +218,8 @@ pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainCo
 
 fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
     let cfg = trainer.config().clone();
-    let metrics_path = run.join("metrics.jsonl");
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&metrics_path)?;
+    let mut log = evaluator::RunLog::open(run, "trainer")
+        .with_context(|| format!("opening {}", run.join("metrics.jsonl").display()))?;
     let first = trainer.counters().epoch;
     let bar = if quiet {
         ProgressBar::hidden()
@@ -179,8 +250,8 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
             ));
         })?;
         last_success = m.success_rate;
-        writeln!(metrics, "{}", serde_json::to_string(&m)?)?;
-        metrics.flush()?;
+        log.append(&m, &[])
+            .with_context(|| format!("writing {}", log.path().display()))?;
         let secs = t0.elapsed().as_secs_f64();
         let line = format!(
             "epoch {:>3}  success {:.2}  dist {:.3}  critic {:.4}  q {:.2}  {:.0} env steps/s  {:.0} updates/s  {:.1} s",
@@ -198,11 +269,6 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    eprintln!(
-        "done: {} (metrics in {})",
-        run.display(),
-        metrics_path.display()
-    );
     Ok(())
 }
 
@@ -214,7 +280,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     checkpoint::restore(trainer.core_mut(), &args.checkpoint)?;
     trainer.sync_policy();
     // Test seeds of an epoch past the run's own, so these episodes are new to it.
-    let r = trainer.evaluate(usize::MAX >> 24, args.episodes);
+    let epoch = usize::MAX >> 24;
+    let r = match &args.video {
+        None => trainer.evaluate(epoch, args.episodes),
+        Some(path) => record(&mut trainer, epoch, &args, path)?,
+    };
     println!(
         "{}",
         serde_json::json!({
@@ -227,4 +297,45 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         })
     );
     Ok(())
+}
+
+/// The test episodes of `eval`, rendered into a video as they run.
+fn record(
+    trainer: &mut Trainer,
+    epoch: usize,
+    args: &EvalArgs,
+    path: &Path,
+) -> Result<learner::EvalResult> {
+    let size = args.video_size;
+    anyhow::ensure!(
+        (16..=2048).contains(&size),
+        "--video-size {size}: between 16 and 2048 pixels"
+    );
+    let video = crate::video::Video::create(path, size, size)?;
+    let (r, state) = trainer.evaluate_observed(
+        epoch,
+        args.episodes,
+        |env| env.renderer(size, size).map(|r| (r, video)),
+        &mut |state: &mut Result<(mujoco::Renderer, crate::video::Video), mujoco::RenderError>,
+              env,
+              episode,
+              success| {
+            if let Ok((renderer, video)) = state {
+                let t = std::time::Instant::now();
+                let frame = env.render(renderer);
+                video.push(frame, episode, success, t.elapsed());
+            }
+        },
+    );
+    let (_, video) = state.context("offscreen rendering")?;
+    let (frames, render, encode) = (video.frames, video.render_time, video.encode_time);
+    let path = video.finish()?;
+    let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / frames.max(1) as f64;
+    eprintln!(
+        "video: {} ({frames} frames of {size}x{size}: {:.1} ms to render, {:.1} ms to encode per frame)",
+        path.display(),
+        per(render),
+        per(encode)
+    );
+    Ok(r)
 }

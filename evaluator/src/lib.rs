@@ -2,14 +2,13 @@
 //! `metrics.jsonl` line per epoch. [`evaluate`] is shared with the single-process trainer;
 //! [`run`] is the evaluator process over iceoryx2.
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use actor::weights::{apply, policy_from};
-use actor::{eval_seed, run_episode};
+use actor::{eval_seed, run_episode_observed};
 use agents::{ActMode, Policy};
 use fetch_env::{Assets, FetchEnv, RewardType, Task};
 use rand::SeedableRng;
@@ -17,6 +16,9 @@ use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
 use serde::{Deserialize, Serialize};
 use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
+
+mod runlog;
+pub use runlog::{tb_dir, RunLog};
 
 /// One line of `metrics.jsonl` (the same for single- and multi-process runs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,10 +62,35 @@ pub fn evaluate(
     episodes: usize,
     scratch: &mut Episode,
 ) -> EvalResult {
+    evaluate_observed(
+        env,
+        policy,
+        norm,
+        rng,
+        epoch,
+        episodes,
+        scratch,
+        &mut |_, _, _| {},
+    )
+}
+
+/// [`evaluate`], calling `observe(env, episode index, is_success)` after every reset and step
+/// (videos render here).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_observed(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    rng: &mut rand_pcg::Pcg64,
+    epoch: usize,
+    episodes: usize,
+    scratch: &mut Episode,
+    observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
+) -> EvalResult {
     let mut input = vec![0.0f32; norm.input_dim()];
     let (mut successes, mut dist) = (0usize, 0.0);
     for i in 0..episodes {
-        dist += run_episode(
+        dist += run_episode_observed(
             env,
             policy,
             norm,
@@ -72,6 +99,7 @@ pub fn evaluate(
             eval_seed(epoch, i),
             ActMode::Deterministic,
             scratch,
+            &mut |env, success| observe(env, i, success),
         );
         successes += usize::from(scratch.final_success());
     }
@@ -130,11 +158,7 @@ pub fn run(
         path: path.display().to_string(),
         source,
     };
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .map_err(io)?;
+    let mut log = RunLog::open(&opts.run_dir, "evaluator").map_err(io)?;
 
     let mut norm = Normalizers::new(&shape, &opts.replay);
     let mut policy: Option<Policy> = None;
@@ -144,12 +168,7 @@ pub fn run(
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
     // Epochs already in metrics.jsonl (a restarted evaluator, a resumed run) are not evaluated
     // again, and a stop for one of them ends this evaluator too.
-    let mut evaluated = std::fs::read_to_string(&path)
-        .unwrap_or_default()
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str::<EpochMetrics>(l).ok())
-        .map_or(0, |m| m.epoch);
+    let mut evaluated = log.last_epoch();
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {
@@ -199,10 +218,7 @@ pub fn run(
                 alpha: (!s.alpha.is_nan()).then_some(s.alpha),
                 weight_version: Some(record.version),
             };
-            let text = serde_json::to_string(&line).expect("metrics serialise");
-            writeln!(metrics, "{text}")
-                .and_then(|()| metrics.flush())
-                .map_err(io)?;
+            log.append(&line, &record.actor_episodes).map_err(io)?;
             EvalRecord {
                 run_id: opts.ipc.run_id,
                 epoch: epoch as u32,

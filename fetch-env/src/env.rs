@@ -39,6 +39,14 @@ struct Ids {
     actuators: Vec<GripperActuator>,
 }
 
+/// gymnasium-robotics' default Fetch camera (`fetch_env.py`, `DEFAULT_CAMERA_CONFIG`).
+pub const FETCH_CAMERA: mujoco::Camera = mujoco::Camera {
+    distance: 2.5,
+    azimuth: 132.0,
+    elevation: -14.0,
+    lookat: [1.3, 0.75, 0.55],
+};
+
 /// A Fetch task with Fetch*-v4 semantics. Reset and step allocate nothing.
 pub struct FetchEnv {
     task: Task,
@@ -166,6 +174,31 @@ impl FetchEnv {
     pub fn elapsed(&self) -> usize {
         self.elapsed
     }
+    /// An offscreen renderer of this env's scene (see [`FetchEnv::render`]).
+    pub fn renderer(
+        &mut self,
+        width: usize,
+        height: usize,
+    ) -> Result<mujoco::Renderer, mujoco::RenderError> {
+        mujoco::Renderer::new(&mut self.sim, width, height)
+    }
+
+    /// The current state from gymnasium-robotics' default Fetch camera, RGB rows top to bottom.
+    /// As its `_render_callback` does, the `target0` site is first moved onto the goal (by the
+    /// offset of site 0) and the derived quantities recomputed; the dynamics are untouched.
+    pub fn render<'r>(&mut self, renderer: &'r mut mujoco::Renderer) -> &'r [u8] {
+        if let Ok(target) = self.sim.id(ObjKind::Site, "target0") {
+            let (xpos, pos) = (self.sim.site_xpos(0), self.sim.site_pos(0));
+            let goal = self.goal;
+            let p = self.sim.site_pos_mut(target);
+            for k in 0..3 {
+                p[k] = goal[k] - (xpos[k] - pos[k]);
+            }
+            self.sim.forward();
+        }
+        renderer.render(&self.sim, &FETCH_CAMERA)
+    }
+
     /// The underlying simulation (for benchmarks and diagnostics).
     pub fn simulation(&self) -> &Simulation {
         &self.sim

@@ -11,7 +11,7 @@ pub mod rotations;
 pub mod task;
 
 pub use assets::{AssetError, Assets};
-pub use env::{final_distance, FetchEnv};
+pub use env::{final_distance, FetchEnv, FETCH_CAMERA};
 pub use reward::{goal_distance, GoalReward, RewardType};
 pub use task::{Task, TaskSpec, ACTION_DIM, GOAL_DIM, MAX_EPISODE_STEPS, MAX_OBS_DIM};
 

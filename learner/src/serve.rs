@@ -137,7 +137,8 @@ pub fn weights_bytes(cfg: &TrainConfig) -> usize {
     };
     let mut b = Vec::new();
     rec.encode(&mut b);
-    b.len()
+    b.len() + WeightsRecord::actor_list_len(transport::wire::MAX_LISTED_ACTORS)
+        - WeightsRecord::actor_list_len(0)
 }
 
 /// The transport sizing of a run.
@@ -349,6 +350,7 @@ pub fn serve(
                                 alpha: losses.alpha.unwrap_or(f64::NAN),
                             };
                             done = epoch >= cfg.epochs;
+                            list_actor_episodes(&actors, &mut record.actor_episodes);
                             version += 1;
                             publish(
                                 &core,
@@ -490,6 +492,22 @@ pub fn serve(
         std::thread::sleep(Duration::from_millis(300));
     }
     Ok(report)
+}
+
+/// Episodes stored per actor id (an id seen over both transports is summed), for the epoch-end
+/// weights record.
+fn list_actor_episodes(actors: &[ActorSeen], out: &mut Vec<transport::wire::ActorEpisodes>) {
+    out.clear();
+    for a in actors {
+        match out.iter_mut().find(|e| e.actor_id == a.id) {
+            Some(e) => e.episodes += a.episodes,
+            None => out.push(transport::wire::ActorEpisodes {
+                actor_id: a.id,
+                episodes: a.episodes,
+            }),
+        }
+    }
+    out.sort_by_key(|e| e.actor_id);
 }
 
 /// Takes and drops every queued episode (the run has ended); returns how many.

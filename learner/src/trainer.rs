@@ -110,6 +110,29 @@ impl Trainer {
         })
     }
 
+    /// [`Trainer::evaluate`], calling `observe(env, episode, is_success)` after every reset and
+    /// step; `prepare` first gets the env alone (to make a renderer of its scene, say).
+    pub fn evaluate_observed<R>(
+        &mut self,
+        epoch: usize,
+        episodes: usize,
+        prepare: impl FnOnce(&mut FetchEnv) -> R,
+        observe: &mut dyn FnMut(&mut R, &mut FetchEnv, usize, bool),
+    ) -> (EvalResult, R) {
+        let mut state = prepare(&mut self.env);
+        let r = evaluator::evaluate_observed(
+            &mut self.env,
+            &mut self.policy,
+            &self.core.norm,
+            &mut self.core.rng,
+            epoch,
+            episodes,
+            &mut self.episode,
+            &mut |env, i, success| observe(&mut state, env, i, success),
+        );
+        (r, state)
+    }
+
     /// `episodes` deterministic test episodes with the seeds of `epoch`.
     pub fn evaluate(&mut self, epoch: usize, episodes: usize) -> EvalResult {
         evaluator::evaluate(

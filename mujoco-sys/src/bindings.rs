@@ -2349,6 +2349,343 @@ unsafe extern "C" {
     ) -> mjtNum;
 }
 unsafe extern "C" {
+    pub fn mjv_defaultCamera(cam: *mut mjvCamera);
+}
+unsafe extern "C" {
+    pub fn mjv_defaultFreeCamera(m: *const mjModel, cam: *mut mjvCamera);
+}
+unsafe extern "C" {
+    pub fn mjv_defaultPerturb(pert: *mut mjvPerturb);
+}
+unsafe extern "C" {
+    pub fn mjv_room2model(
+        modelpos: *mut mjtNum,
+        modelquat: *mut mjtNum,
+        roompos: *const mjtNum,
+        roomquat: *const mjtNum,
+        scn: *const mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_model2room(
+        roompos: *mut mjtNum,
+        roomquat: *mut mjtNum,
+        modelpos: *const mjtNum,
+        modelquat: *const mjtNum,
+        scn: *const mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_cameraInModel(
+        headpos: *mut mjtNum,
+        forward: *mut mjtNum,
+        up: *mut mjtNum,
+        scn: *const mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_cameraInRoom(
+        headpos: *mut mjtNum,
+        forward: *mut mjtNum,
+        up: *mut mjtNum,
+        scn: *const mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_frustumHeight(scn: *const mjvScene) -> mjtNum;
+}
+unsafe extern "C" {
+    pub fn mjv_alignToCamera(res: *mut mjtNum, vec: *const mjtNum, forward: *const mjtNum);
+}
+unsafe extern "C" {
+    pub fn mjv_moveCamera(
+        m: *const mjModel,
+        action: ::std::os::raw::c_int,
+        reldx: mjtNum,
+        reldy: mjtNum,
+        scn: *const mjvScene,
+        cam: *mut mjvCamera,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_movePerturb(
+        m: *const mjModel,
+        d: *const mjData,
+        action: ::std::os::raw::c_int,
+        reldx: mjtNum,
+        reldy: mjtNum,
+        scn: *const mjvScene,
+        pert: *mut mjvPerturb,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_moveModel(
+        m: *const mjModel,
+        action: ::std::os::raw::c_int,
+        reldx: mjtNum,
+        reldy: mjtNum,
+        roomup: *const mjtNum,
+        scn: *mut mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_initPerturb(
+        m: *const mjModel,
+        d: *const mjData,
+        scn: *const mjvScene,
+        pert: *mut mjvPerturb,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_applyPerturbPose(
+        m: *const mjModel,
+        d: *mut mjData,
+        pert: *const mjvPerturb,
+        flg_paused: ::std::os::raw::c_int,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_applyPerturbForce(m: *const mjModel, d: *mut mjData, pert: *const mjvPerturb);
+}
+unsafe extern "C" {
+    pub fn mjv_averageCamera(cam1: *const mjvGLCamera, cam2: *const mjvGLCamera) -> mjvGLCamera;
+}
+unsafe extern "C" {
+    pub fn mjv_select(
+        m: *const mjModel,
+        d: *const mjData,
+        vopt: *const mjvOption,
+        aspectratio: mjtNum,
+        relx: mjtNum,
+        rely: mjtNum,
+        scn: *const mjvScene,
+        selpnt: *mut mjtNum,
+        geomid: *mut ::std::os::raw::c_int,
+        skinid: *mut ::std::os::raw::c_int,
+    ) -> ::std::os::raw::c_int;
+}
+unsafe extern "C" {
+    pub fn mjv_defaultOption(opt: *mut mjvOption);
+}
+unsafe extern "C" {
+    pub fn mjv_defaultFigure(fig: *mut mjvFigure);
+}
+unsafe extern "C" {
+    pub fn mjv_initGeom(
+        geom: *mut mjvGeom,
+        type_: ::std::os::raw::c_int,
+        size: *const mjtNum,
+        pos: *const mjtNum,
+        mat: *const mjtNum,
+        rgba: *const f32,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_makeConnector(
+        geom: *mut mjvGeom,
+        type_: ::std::os::raw::c_int,
+        width: mjtNum,
+        a0: mjtNum,
+        a1: mjtNum,
+        a2: mjtNum,
+        b0: mjtNum,
+        b1: mjtNum,
+        b2: mjtNum,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_defaultScene(scn: *mut mjvScene);
+}
+unsafe extern "C" {
+    pub fn mjv_makeScene(m: *const mjModel, scn: *mut mjvScene, maxgeom: ::std::os::raw::c_int);
+}
+unsafe extern "C" {
+    pub fn mjv_freeScene(scn: *mut mjvScene);
+}
+unsafe extern "C" {
+    pub fn mjv_updateScene(
+        m: *const mjModel,
+        d: *mut mjData,
+        opt: *const mjvOption,
+        pert: *const mjvPerturb,
+        cam: *mut mjvCamera,
+        catmask: ::std::os::raw::c_int,
+        scn: *mut mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_addGeoms(
+        m: *const mjModel,
+        d: *mut mjData,
+        opt: *const mjvOption,
+        pert: *const mjvPerturb,
+        catmask: ::std::os::raw::c_int,
+        scn: *mut mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_makeLights(m: *const mjModel, d: *mut mjData, scn: *mut mjvScene);
+}
+unsafe extern "C" {
+    pub fn mjv_updateCamera(
+        m: *const mjModel,
+        d: *mut mjData,
+        cam: *mut mjvCamera,
+        scn: *mut mjvScene,
+    );
+}
+unsafe extern "C" {
+    pub fn mjv_updateSkin(m: *const mjModel, d: *mut mjData, scn: *mut mjvScene);
+}
+unsafe extern "C" {
+    pub fn mjr_defaultContext(con: *mut mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_makeContext(
+        m: *const mjModel,
+        con: *mut mjrContext,
+        fontscale: ::std::os::raw::c_int,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_changeFont(fontscale: ::std::os::raw::c_int, con: *mut mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_addAux(
+        index: ::std::os::raw::c_int,
+        width: ::std::os::raw::c_int,
+        height: ::std::os::raw::c_int,
+        samples: ::std::os::raw::c_int,
+        con: *mut mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_freeContext(con: *mut mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_uploadTexture(
+        m: *const mjModel,
+        con: *const mjrContext,
+        texid: ::std::os::raw::c_int,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_uploadMesh(m: *const mjModel, con: *const mjrContext, meshid: ::std::os::raw::c_int);
+}
+unsafe extern "C" {
+    pub fn mjr_uploadHField(
+        m: *const mjModel,
+        con: *const mjrContext,
+        hfieldid: ::std::os::raw::c_int,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_restoreBuffer(con: *const mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_setBuffer(framebuffer: ::std::os::raw::c_int, con: *mut mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_readPixels(
+        rgb: *mut ::std::os::raw::c_uchar,
+        depth: *mut f32,
+        viewport: mjrRect,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_drawPixels(
+        rgb: *const ::std::os::raw::c_uchar,
+        depth: *const f32,
+        viewport: mjrRect,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_blitBuffer(
+        src: mjrRect,
+        dst: mjrRect,
+        flg_color: ::std::os::raw::c_int,
+        flg_depth: ::std::os::raw::c_int,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_setAux(index: ::std::os::raw::c_int, con: *const mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_blitAux(
+        index: ::std::os::raw::c_int,
+        src: mjrRect,
+        left: ::std::os::raw::c_int,
+        bottom: ::std::os::raw::c_int,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_text(
+        font: ::std::os::raw::c_int,
+        txt: *const ::std::os::raw::c_char,
+        con: *const mjrContext,
+        x: f32,
+        y: f32,
+        r: f32,
+        g: f32,
+        b: f32,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_overlay(
+        font: ::std::os::raw::c_int,
+        gridpos: ::std::os::raw::c_int,
+        viewport: mjrRect,
+        overlay: *const ::std::os::raw::c_char,
+        overlay2: *const ::std::os::raw::c_char,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_maxViewport(con: *const mjrContext) -> mjrRect;
+}
+unsafe extern "C" {
+    pub fn mjr_rectangle(viewport: mjrRect, r: f32, g: f32, b: f32, a: f32);
+}
+unsafe extern "C" {
+    pub fn mjr_label(
+        viewport: mjrRect,
+        font: ::std::os::raw::c_int,
+        txt: *const ::std::os::raw::c_char,
+        r: f32,
+        g: f32,
+        b: f32,
+        a: f32,
+        rt: f32,
+        gt: f32,
+        bt: f32,
+        con: *const mjrContext,
+    );
+}
+unsafe extern "C" {
+    pub fn mjr_figure(viewport: mjrRect, fig: *mut mjvFigure, con: *const mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_render(viewport: mjrRect, scn: *mut mjvScene, con: *const mjrContext);
+}
+unsafe extern "C" {
+    pub fn mjr_finish();
+}
+unsafe extern "C" {
+    pub fn mjr_getError() -> ::std::os::raw::c_int;
+}
+unsafe extern "C" {
+    pub fn mjr_findRect(
+        x: ::std::os::raw::c_int,
+        y: ::std::os::raw::c_int,
+        nrect: ::std::os::raw::c_int,
+        rect: *const mjrRect,
+    ) -> ::std::os::raw::c_int;
+}
+unsafe extern "C" {
     pub fn mju_error(msg: *const ::std::os::raw::c_char);
 }
 unsafe extern "C" {

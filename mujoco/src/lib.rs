@@ -12,6 +12,9 @@ use std::sync::Mutex;
 
 use mujoco_sys as sys;
 
+pub mod render;
+pub use render::{Camera, RenderError, Renderer};
+
 /// Number of `eq_data` values per equality constraint in MuJoCo 2.2.
 pub const EQ_DATA_LEN: usize = sys::mjNEQDATA as usize;
 
@@ -428,6 +431,18 @@ impl Simulation {
             s[4 * body + 2],
             s[4 * body + 3],
         ]
+    }
+    /// Position of `site` in its body's frame (the model's `site_pos`).
+    pub fn site_pos(&self, site: usize) -> [f64; 3] {
+        let s = self.slice(self.m().site_pos, 3 * self.nsite());
+        [s[3 * site], s[3 * site + 1], s[3 * site + 2]]
+    }
+    /// Moves `site` within its body (a model change: it affects rendering, not dynamics, for
+    /// sites without sensors).
+    pub fn site_pos_mut(&mut self, site: usize) -> &mut [f64; 3] {
+        assert!(site < self.nsite(), "site index {site} out of range");
+        let s = self.slice_mut_unchecked(self.m().site_pos, 3 * self.nsite());
+        <&mut [f64; 3]>::try_from(&mut s[3 * site..3 * site + 3]).expect("length 3")
     }
     /// World position of `site`.
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {

@@ -6,7 +6,7 @@ use fetch_env::Task;
 use replay::{Episode, EpisodeShape};
 
 /// Version of every layout in this module; bumped on any change.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 
 const EPISODE_MAGIC: [u8; 4] = *b"FRLE";
 const WEIGHTS_MAGIC: [u8; 4] = *b"FRLW";
@@ -330,7 +330,19 @@ pub struct WeightsRecord {
     pub goal_mean: Vec<f32>,
     pub goal_std: Vec<f32>,
     pub stats: EpochStats,
+    /// Episodes stored per actor id at the last epoch end (for the run's TensorBoard log).
+    pub actor_episodes: Vec<ActorEpisodes>,
 }
+
+/// One actor's stored episodes, as the learner counted them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ActorEpisodes {
+    pub actor_id: u32,
+    pub episodes: u64,
+}
+
+/// Most actors a weights record lists.
+pub const MAX_LISTED_ACTORS: usize = 1024;
 
 impl WeightsRecord {
     /// Whether an encoded weights record carries the stop flag, without decoding it.
@@ -367,6 +379,17 @@ impl WeightsRecord {
         for v in [s.wall_s, s.critic_loss, s.actor_loss, s.q_mean, s.alpha] {
             w.f64(v);
         }
+        let listed = &self.actor_episodes[..self.actor_episodes.len().min(MAX_LISTED_ACTORS)];
+        w.u16(listed.len() as u16);
+        for a in listed {
+            w.u32(a.actor_id);
+            w.u64(a.episodes);
+        }
+    }
+
+    /// Encoded size of the per-actor list with `actors` entries.
+    pub fn actor_list_len(actors: usize) -> usize {
+        2 + 12 * actors.min(MAX_LISTED_ACTORS)
     }
 
     /// Decodes into `self`, reusing its buffers. The parameter count must match the layer widths.
@@ -430,6 +453,17 @@ impl WeightsRecord {
             q_mean: r.f64()?,
             alpha: r.f64()?,
         };
+        let n = r.u16()? as usize;
+        if n > MAX_LISTED_ACTORS {
+            return Err(WireError::Invalid(format!("{n} actors listed")));
+        }
+        self.actor_episodes.clear();
+        for _ in 0..n {
+            self.actor_episodes.push(ActorEpisodes {
+                actor_id: r.u32()?,
+                episodes: r.u64()?,
+            });
+        }
         r.finish()
     }
 }

@@ -151,6 +151,16 @@ fn weights() -> WeightsRecord {
             q_mean: -3.0,
             alpha: f64::NAN,
         },
+        actor_episodes: vec![
+            transport::wire::ActorEpisodes {
+                actor_id: 0,
+                episodes: 60,
+            },
+            transport::wire::ActorEpisodes {
+                actor_id: 7,
+                episodes: 40,
+            },
+        ],
     }
 }
 

@@ -1,0 +1,121 @@
+//! The run's per-epoch record: one line of `metrics.jsonl` per epoch, and the same values as
+//! TensorBoard scalars under `tb/` (step = env steps), so `tensorboard --logdir runs/` shows runs
+//! side by side. Written by whichever process evaluates: the evaluator, or the single-process
+//! trainer.
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use tfevents::EventWriter;
+use transport::wire::ActorEpisodes;
+
+use crate::EpochMetrics;
+
+/// The TensorBoard directory of a run directory.
+pub fn tb_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("tb")
+}
+
+pub struct RunLog {
+    path: PathBuf,
+    jsonl: File,
+    /// None once TensorBoard writing failed: training goes on without it (said once on stderr).
+    tb: Option<EventWriter>,
+    /// The last epoch written (from the file on open), for rates and for skipping epochs.
+    last: Option<EpochMetrics>,
+}
+
+impl RunLog {
+    /// Opens `run_dir/metrics.jsonl` for appending and a new event file under `run_dir/tb`;
+    /// `writer` names the process in the event file's name.
+    pub fn open(run_dir: &Path, writer: &str) -> std::io::Result<Self> {
+        let path = run_dir.join("metrics.jsonl");
+        let last = std::fs::read_to_string(&path)
+            .unwrap_or_default()
+            .lines()
+            .rev()
+            .find_map(|l| serde_json::from_str::<EpochMetrics>(l).ok());
+        let jsonl = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)?;
+        let tb = EventWriter::create(&tb_dir(run_dir), writer)
+            .map_err(|e| eprintln!("{writer}: no TensorBoard log: {e}"))
+            .ok();
+        Ok(RunLog {
+            path,
+            jsonl,
+            tb,
+            last,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The last epoch in `metrics.jsonl` (0 for a fresh run).
+    pub fn last_epoch(&self) -> usize {
+        self.last.as_ref().map_or(0, |m| m.epoch)
+    }
+
+    /// Appends the epoch's line and its scalars; `actors` are the episodes each actor delivered
+    /// (empty in a single-process run).
+    pub fn append(&mut self, m: &EpochMetrics, actors: &[ActorEpisodes]) -> std::io::Result<()> {
+        let text = serde_json::to_string(m).expect("metrics serialise");
+        writeln!(self.jsonl, "{text}").and_then(|()| self.jsonl.flush())?;
+        if let Some(tb) = &mut self.tb {
+            if let Err(e) = write_scalars(tb, m, self.last.as_ref(), actors) {
+                eprintln!("TensorBoard log stopped: {e}");
+                self.tb = None;
+            }
+        }
+        self.last = Some(m.clone());
+        Ok(())
+    }
+}
+
+/// The epoch's scalars, tagged as CleanRL does (`charts/`, `losses/`), in one event.
+fn write_scalars(
+    tb: &mut EventWriter,
+    m: &EpochMetrics,
+    prev: Option<&EpochMetrics>,
+    actors: &[ActorEpisodes],
+) -> Result<(), tfevents::Error> {
+    let (steps0, updates0, wall0) =
+        prev.map_or((0, 0, 0.0), |p| (p.env_steps, p.updates, p.wall_s));
+    let dt = (m.wall_s - wall0).max(1e-9);
+    let mut values: Vec<(String, f64)> = vec![
+        ("eval/success_rate".into(), m.success_rate),
+        ("eval/mean_final_distance".into(), m.mean_final_distance),
+        ("losses/critic_loss".into(), m.critic_loss),
+        ("losses/actor_loss".into(), m.actor_loss),
+        ("losses/q_mean".into(), m.q_mean),
+        ("charts/epoch".into(), m.epoch as f64),
+        ("charts/episodes".into(), m.episodes as f64),
+        ("charts/updates".into(), m.updates as f64),
+        (
+            "charts/env_steps_per_s".into(),
+            m.env_steps.saturating_sub(steps0) as f64 / dt,
+        ),
+        (
+            "charts/updates_per_s".into(),
+            m.updates.saturating_sub(updates0) as f64 / dt,
+        ),
+    ];
+    if let Some(a) = m.alpha {
+        values.push(("losses/alpha".into(), a));
+    }
+    for a in actors {
+        values.push((format!("actors/{}/episodes", a.actor_id), a.episodes as f64));
+    }
+    let tagged: Vec<(&str, f64)> = values.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+    let now = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64();
+    tb.scalars(m.env_steps as i64, now, &tagged)?;
+    tb.flush()
+}
