@@ -2,7 +2,8 @@
 # Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
 # the conformance run against gymnasium-robotics, the update cross-check against PyTorch, the
 # readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics, a GIF decoder), and the
-# compose deployment on this host's Docker Engine (skipped, saying why, when there is none).
+# compose deployment on this host's Docker Engine and the stack on a three-engine Docker Swarm made on
+# this host (each skipped, saying why, when there is no Docker Engine).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -14,3 +15,4 @@ tests/crosscheck/run.sh
 tests/viewers/run.sh
 tests/deploy/manifests.sh
 tests/deploy/run.sh
+tests/swarm/run.sh

@@ -139,6 +139,7 @@ pub fn to_json(s: &pb::Status) -> serde_json::Value {
         "actors": s.actors.iter().map(|a| serde_json::json!({
             "id": a.id, "host": a.host, "transport": a.transport, "episodes": a.episodes,
             "last_seen_s": a.last_seen_s, "rejected": a.rejected, "dropped": a.dropped,
+            "duplicates": a.duplicates,
         })).collect::<Vec<_>>(),
         "rejected": s.rejected,
         "dropped": s.dropped,
@@ -191,11 +192,21 @@ fn table(s: &pb::Status) -> String {
             .collect();
         out.push_str(&format!("history {}\n", tail.join(" ")));
     }
-    out.push_str("actor        host        transport  episodes  last seen\n");
+    let host_w = s
+        .actors
+        .iter()
+        .map(|a| a.host.len())
+        .max()
+        .unwrap_or(0)
+        .max(4);
+    out.push_str(&format!(
+        "{:<12} {:<host_w$} {:<10} {:>8} {:>10}  last seen\n",
+        "actor", "host", "transport", "episodes", "duplicates"
+    ));
     for a in &s.actors {
         out.push_str(&format!(
-            "{:<12} {:<11} {:<10} {:>8}  {:.1} s ago\n",
-            a.id, a.host, a.transport, a.episodes, a.last_seen_s
+            "{:<12} {:<host_w$} {:<10} {:>8} {:>10}  {:.1} s ago\n",
+            a.id, a.host, a.transport, a.episodes, a.duplicates, a.last_seen_s
         ));
     }
     out

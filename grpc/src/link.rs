@@ -18,7 +18,7 @@ use crate::pb::transport_client::TransportClient;
 type Client = TransportClient<tonic::service::interceptor::InterceptedService<Channel, Bearer>>;
 
 fn terr(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> TransportError {
-    move |e| TransportError::Ipc {
+    move |e| TransportError::Grpc {
         what,
         message: e.to_string(),
     }
@@ -50,6 +50,8 @@ pub struct GrpcLink {
     waited: Duration,
     /// Episodes the learner refused (malformed): not resent.
     pub refused: u64,
+    /// Episodes the learner acknowledged as stored (or as already stored, after a resend).
+    pub acknowledged: u64,
     pub reconnects: u64,
     reported_outage: bool,
 }
@@ -122,6 +124,7 @@ impl GrpcLink {
             shutdown,
             waited: Duration::ZERO,
             refused: 0,
+            acknowledged: 0,
             reconnects: 0,
             reported_outage: false,
         };
@@ -184,10 +187,10 @@ impl GrpcLink {
     }
 
     fn connect(&mut self) -> Result<(), TransportError> {
-        let ch = self
-            .rt()
-            .block_on(self.endpoint.connect())
-            .map_err(|e| terr("connect")(&e))?;
+        let ch = self.rt().block_on(self.endpoint.connect()).map_err(|e| {
+            let cause = std::error::Error::source(&e).map_or(String::new(), |c| format!(" ({c})"));
+            terr("connect")(&format!("{}: {e}{cause}", self.endpoint.uri()))
+        })?;
         let mut client: Client = TransportClient::with_interceptor(ch, self.bearer.clone());
         let (tx, rx) = mpsc::channel(self.window + 1);
         let acks = self
@@ -225,7 +228,9 @@ impl GrpcLink {
         match rt.block_on(async { tokio::time::timeout(limit, stream.acks.message()).await }) {
             Err(_) => Ok(()),
             Ok(Ok(Some(ack))) => {
-                if !ack.accepted && !ack.reason.is_empty() {
+                if ack.accepted || ack.reason.is_empty() {
+                    self.acknowledged += 1;
+                } else {
                     self.refused += 1;
                     eprintln!(
                         "actor: the learner refused episode {}: {}",
@@ -321,8 +326,12 @@ impl ActorLink for GrpcLink {
 
     fn describe(&self) -> String {
         format!(
-            "{} connection attempts, {} episodes refused by the learner",
-            self.reconnects, self.refused
+            "{} connection attempts, {} episodes acknowledged, {} refused by the learner, \
+             {} unacknowledged at exit",
+            self.reconnects,
+            self.acknowledged,
+            self.refused,
+            self.pending.len()
         )
     }
 }

@@ -66,6 +66,8 @@ struct ActorSeen {
     /// actor reliably) and lost (sequence gaps).
     rejected: u64,
     dropped: u64,
+    /// Episodes resent after a reconnect that were already stored: acknowledged, not stored.
+    duplicates: u64,
 }
 
 /// Where an episode came from.
@@ -660,6 +662,7 @@ fn fill_status(
             last_seen_s: a.last_seen.elapsed().as_secs_f64(),
             rejected: a.rejected,
             dropped: a.dropped,
+            duplicates: a.duplicates,
         })
         .collect();
     s.rejected = v.report.refusals.rejected;
@@ -688,6 +691,8 @@ fn track_actor(
                 && transport == "grpc"
                 && sequence < a.next_sequence =>
         {
+            a.duplicates += 1;
+            a.last_seen = Instant::now();
             false
         }
         Some(a) => {
@@ -712,6 +717,7 @@ fn track_actor(
                 last_seen: Instant::now(),
                 rejected: 0,
                 dropped: 0,
+                duplicates: 0,
             });
             true
         }
@@ -769,4 +775,26 @@ fn publish_status(
     let mut b = Vec::with_capacity(128);
     s.encode(&mut b);
     let _ = tx.publish(&b);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resent_episode_is_a_counted_duplicate_and_a_gap_a_drop() {
+        let (mut actors, mut refusals) = (Vec::new(), Refusals::default());
+        let mut see =
+            |inc: u64, seq: u64| track_actor(&mut actors, 7, inc, "grpc", "h", seq, &mut refusals);
+        assert!(see(1, 0) && see(1, 1) && see(1, 2));
+        // A reconnect resends 1 and 2: already stored.
+        assert!(!see(1, 1) && !see(1, 2));
+        // 3 lost, 4 arrives.
+        assert!(see(1, 4));
+        // A restarted process (new incarnation) starts again at 0.
+        assert!(see(2, 0));
+        let a = &actors[0];
+        assert_eq!((a.episodes, a.duplicates, a.dropped), (5, 2, 1));
+        assert_eq!(refusals.dropped, 1);
+    }
 }

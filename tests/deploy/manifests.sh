@@ -16,9 +16,11 @@ if [ ${#compose[@]} -gt 0 ]; then
   FETCHRL_TOKEN_FILE=$tok "${compose[@]}" -f deploy/compose.yaml --profile grpc config -q
   services=$(FETCHRL_TOKEN_FILE=$tok "${compose[@]}" -f deploy/compose.yaml --profile grpc config --services | sort | tr '\n' ' ')
   FETCHRL_TOKEN_FILE=$tok FETCHRL_CONFIG_FILE=$tok "${compose[@]}" -f deploy/compose.yaml -f deploy/compose.config-file.yaml config -q
+  # The Swarm stack against the compose file schema (tests/swarm/run.sh deploys it for real).
+  FETCHRL_TOKEN_FILE=$tok "${compose[@]}" -f deploy/stack.yaml config -q
   rm -f "$tok"
   [ "$services" = "actor actor-grpc evaluator learner " ] || { echo "manifests: unexpected compose services: $services" >&2; exit 1; }
-  echo "manifests: deploy/compose.yaml valid (services: $services)"
+  echo "manifests: deploy/compose.yaml valid (services: $services); deploy/stack.yaml valid"
 else
   echo "manifests: compose file NOT CHECKED: no compose tool installed"
 fi

@@ -24,6 +24,9 @@ type PubSub =
 pub enum TransportError {
     #[error("iceoryx2 {what}: {message}")]
     Ipc { what: &'static str, message: String },
+    /// The same failures on a gRPC link (actors on other hosts).
+    #[error("gRPC {what}: {message}")]
+    Grpc { what: &'static str, message: String },
     #[error("shutting down")]
     Shutdown,
     #[error("record of {len} bytes exceeds the service's {max}-byte slots")]
