@@ -22,6 +22,13 @@ fi
 "$here/scripts/fetch-assets.sh"
 
 if [ $want_test -eq 1 ]; then
+  # chromium: the report test opens index.html headless (tests/report/run.sh).
+  if ! dpkg -s chromium > /dev/null 2>&1; then
+    sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_=sudo
+    echo "setup: installing chromium (for the report test)"
+    $sudo_ apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq chromium > /dev/null
+  fi
   venv="$here/.venv-ref"
   reqs=("$here/tests/conformance/requirements.txt" "$here/tests/crosscheck/requirements.txt"
         "$here/tests/viewers/requirements.txt")

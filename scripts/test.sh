@@ -13,6 +13,7 @@ cargo test --workspace --release --locked
 tests/conformance/run.sh
 tests/crosscheck/run.sh
 tests/viewers/run.sh
+tests/report/run.sh
 tests/deploy/manifests.sh
 tests/deploy/run.sh
 tests/swarm/run.sh

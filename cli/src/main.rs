@@ -10,8 +10,10 @@ mod dev_cmd;
 mod env_cmd;
 mod launch;
 mod plot_cmd;
+mod report_cmd;
 mod roles_cmd;
 mod status_cmd;
+mod sweep_cmd;
 mod train_cmd;
 mod video;
 
@@ -47,6 +49,10 @@ enum Command {
     Eval(train_cmd::EvalArgs),
     /// Learning curves of runs (their metrics.jsonl) as an SVG.
     Plot(plot_cmd::PlotArgs),
+    /// A grid of runs (tasks × algorithms × seeds), resumable, each cell tested at the end.
+    Sweep(sweep_cmd::SweepArgs),
+    /// The study's figures and tables from runs (a sweep's directory), beside the study's numbers.
+    Report(report_cmd::ReportArgs),
     /// Benchmarks of the learning engine.
     Bench {
         #[command(subcommand)]
@@ -71,6 +77,8 @@ fn main() -> ExitCode {
         Command::Train(args) => train_cmd::train(args),
         Command::Eval(args) => train_cmd::eval(args),
         Command::Plot(args) => plot_cmd::run(args),
+        Command::Sweep(args) => sweep_cmd::run(args),
+        Command::Report(args) => report_cmd::run(args),
         Command::Learner(args) => roles_cmd::learner(args),
         Command::Status(args) => status_cmd::run(args),
         Command::Actor(args) => roles_cmd::actor(args),

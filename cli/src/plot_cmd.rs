@@ -130,7 +130,7 @@ fn read_curve(path: &Path, metric: Metric, x: XAxis, smooth: usize) -> Result<Cu
 }
 
 /// A TrueType font for the labels (plotters draws no text without one).
-fn load_font() -> Result<&'static [u8]> {
+pub(crate) fn load_font() -> Result<&'static [u8]> {
     let mut candidates: Vec<PathBuf> = std::env::var_os("FETCHRL_FONT")
         .map(PathBuf::from)
         .into_iter()

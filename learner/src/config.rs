@@ -7,7 +7,7 @@ use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
 
 /// Named starting points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
     /// The seed study: lr 1e-4, γ 0.98, polyak 0.05, 3×256 (SAC 2×256), fixed α, 400 × 50 episodes.
@@ -31,6 +31,16 @@ impl std::str::FromStr for Preset {
                 "unknown preset {s:?}: expected paper, baselines or fast"
             )),
         }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Preset::Paper => "paper",
+            Preset::Baselines => "baselines",
+            Preset::Fast => "fast",
+        })
     }
 }
 

@@ -13,3 +13,6 @@ for cell in "$runs"/*-s[0-9]*/; do
   [ -f "$cell/eval.json" ] && cp "$cell/eval.json" "$dest/$name/"
   echo "$name: $(wc -l < "$cell/metrics.jsonl") epochs$( [ -f "$cell/eval.json" ] && echo ", evaluated")"
 done
+# The sweep's command and cell states.
+[ -f "$runs/sweep.json" ] && cp "$runs/sweep.json" "$dest/sweep.json"
+true

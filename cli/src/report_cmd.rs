@@ -1,0 +1,600 @@
+//! `fetchrl report`: what the seed study shows (its Figures 2–6 and Table 1), drawn from our runs
+//! with the study's own numbers beside ours: success against epoch per task (median over seeds,
+//! min–max band), time per epoch, total training time, and a results table — Markdown, CSV,
+//! PNG, SVG and an index.html that shows them all.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use agents::Algo;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fetch_env::Task;
+use learner::{EpochMetrics, Preset, TrainConfig};
+
+mod figures;
+mod study;
+
+#[derive(Args)]
+pub struct ReportArgs {
+    /// Run directories, or directories of them (a sweep's --out).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Where the report goes (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Runs timed on a quiet machine (e.g. a short `fetchrl sweep --epochs 5`): time per epoch
+    /// comes from these. Without it, from the runs themselves (marked as such).
+    #[arg(long)]
+    pub timings: Vec<PathBuf>,
+}
+
+/// One run directory.
+pub struct Run {
+    pub dir: PathBuf,
+    pub cfg: TrainConfig,
+    pub epochs: Vec<EpochMetrics>,
+    /// Success over the deterministic test episodes of eval.json, and how many.
+    pub eval: Option<(f64, usize)>,
+}
+
+impl Run {
+    fn load(dir: &Path) -> Result<Run> {
+        let cfg_path = dir.join("config.toml");
+        let text = std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("reading {}", cfg_path.display()))?;
+        let cfg = TrainConfig::from_toml(&text)
+            .with_context(|| format!("parsing {}", cfg_path.display()))?;
+        let path = dir.join("metrics.jsonl");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let mut epochs = Vec::new();
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
+            let m: EpochMetrics = serde_json::from_str(line).with_context(|| {
+                format!("{} line {}: not an epoch's metrics", path.display(), i + 1)
+            })?;
+            epochs.push(m);
+        }
+        Ok(Run {
+            dir: dir.to_path_buf(),
+            cfg,
+            epochs,
+            eval: crate::sweep_cmd::read_eval(dir),
+        })
+    }
+
+    /// The first epoch whose trailing 5-epoch mean success is at least `level`.
+    pub fn first_mean_at_least(&self, level: f64) -> Option<usize> {
+        self.epochs.windows(5).find_map(|w| {
+            let mean = w.iter().map(|m| m.success_rate).sum::<f64>() / 5.0;
+            (mean >= level).then(|| w[4].epoch)
+        })
+    }
+
+    /// Median seconds per epoch (epoch-to-epoch wall time, the first epoch left out: it holds
+    /// the start-up).
+    pub fn epoch_seconds(&self) -> Option<f64> {
+        let mut d: Vec<f64> = self
+            .epochs
+            .windows(2)
+            .map(|w| w[1].wall_s - w[0].wall_s)
+            .filter(|d| *d > 0.0)
+            .collect();
+        median(&mut d)
+    }
+}
+
+pub fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+/// The runs under `paths`: each path a run directory (has metrics.jsonl) or a directory of them.
+fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
+    let mut runs = Vec::new();
+    for p in paths {
+        if p.join("metrics.jsonl").is_file() {
+            runs.push(Run::load(p)?);
+            continue;
+        }
+        let mut dirs: Vec<PathBuf> = std::fs::read_dir(p)
+            .with_context(|| format!("reading {}", p.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|d| d.join("metrics.jsonl").is_file() && d.join("config.toml").is_file())
+            .collect();
+        dirs.sort();
+        if dirs.is_empty() {
+            bail!(
+                "{}: neither a run directory (metrics.jsonl) nor a directory of runs",
+                p.display()
+            );
+        }
+        for d in dirs {
+            runs.push(Run::load(&d)?);
+        }
+    }
+    Ok(runs)
+}
+
+/// Runs of one preset, task and algorithm (its seeds).
+pub type Groups<'a> = BTreeMap<(Preset, Task, Algo), Vec<&'a Run>>;
+
+fn group(runs: &[Run]) -> Groups<'_> {
+    let mut g: Groups = BTreeMap::new();
+    for r in runs.iter().filter(|r| !r.epochs.is_empty()) {
+        g.entry((r.cfg.preset, r.cfg.task, r.cfg.agent.algo))
+            .or_default()
+            .push(r);
+    }
+    g
+}
+
+pub const TASKS: [Task; 4] = [Task::Reach, Task::Push, Task::Slide, Task::PickAndPlace];
+pub const ALGOS: [Algo; 3] = [Algo::Ddpg, Algo::Td3, Algo::Sac];
+
+/// One line of the results table.
+struct Row {
+    preset: Preset,
+    task: Task,
+    algo: Algo,
+    seeds: Vec<u64>,
+    epochs: String,
+    /// Test success (eval.json) per seed, mean.
+    success: String,
+    study_success: &'static str,
+    target: String,
+    /// Whether the mean test success meets the target ("not tested yet" before eval.json).
+    met: &'static str,
+    first_05: String,
+    first_09: String,
+    study_first: &'static str,
+    wall_min: String,
+    env_steps: String,
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("—".into(), |x| format!("{x:.digits$}"))
+}
+
+/// "median (reached/seeds)" of a per-seed epoch, or "not reached (0/n)".
+fn first_epochs(runs: &[&Run], level: f64) -> String {
+    let mut hit: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| r.first_mean_at_least(level).map(|e| e as f64))
+        .collect();
+    let n = hit.len();
+    match median(&mut hit) {
+        Some(m) => format!("{m:.0} ({n}/{})", runs.len()),
+        None => format!("not reached (0/{})", runs.len()),
+    }
+}
+
+fn rows(groups: &Groups) -> Vec<Row> {
+    groups
+        .iter()
+        .map(|(&(preset, task, algo), runs)| {
+            let evals: Vec<(f64, usize)> = runs.iter().filter_map(|r| r.eval).collect();
+            let success = if evals.is_empty() {
+                let last: Vec<String> = runs
+                    .iter()
+                    .map(|r| format!("{:.2}", last_mean(r, 10)))
+                    .collect();
+                format!("not tested yet; last-10 mean {}", last.join(", "))
+            } else {
+                let mean = evals.iter().map(|e| e.0).sum::<f64>() / evals.len() as f64;
+                let each: Vec<String> = evals.iter().map(|e| format!("{:.2}", e.0)).collect();
+                format!(
+                    "{mean:.2} ({} × {} episodes: {})",
+                    evals.len(),
+                    evals[0].1,
+                    each.join(", ")
+                )
+            };
+            let s = study::of(task, algo);
+            let met = match (evals.is_empty(), s.target) {
+                (true, _) => "not tested yet",
+                (false, None) => "no target",
+                (false, Some(t)) => {
+                    let mean = evals.iter().map(|e| e.0).sum::<f64>() / evals.len() as f64;
+                    if mean >= t - 1e-9 {
+                        "met"
+                    } else {
+                        "missed"
+                    }
+                }
+            };
+            let mut walls: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.epochs.last().map(|m| m.wall_s / 60.0))
+                .collect();
+            let epochs: Vec<String> = runs
+                .iter()
+                .map(|r| {
+                    let last = r.epochs.last().map_or(0, |m| m.epoch);
+                    if last < r.cfg.epochs {
+                        format!("{last} of {}", r.cfg.epochs)
+                    } else {
+                        last.to_string()
+                    }
+                })
+                .collect();
+            Row {
+                preset,
+                task,
+                algo,
+                seeds: runs.iter().map(|r| r.cfg.seed).collect(),
+                epochs: epochs.join(", "),
+                success,
+                study_success: s.success,
+                target: s.target.map_or("—".into(), |t| format!("≥ {t:.1}")),
+                met,
+                first_05: first_epochs(runs, 0.5),
+                first_09: first_epochs(runs, 0.9),
+                study_first: s.first,
+                wall_min: fmt_opt(median(&mut walls), 1),
+                env_steps: runs
+                    .iter()
+                    .filter_map(|r| r.epochs.last().map(|m| m.env_steps.to_string()))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            }
+        })
+        .collect()
+}
+
+/// Mean success of a run's last `n` epochs (10 test episodes each).
+pub fn last_mean(r: &Run, n: usize) -> f64 {
+    let tail = &r.epochs[r.epochs.len().saturating_sub(n)..];
+    tail.iter().map(|m| m.success_rate).sum::<f64>() / tail.len().max(1) as f64
+}
+
+const RESULT_HEADER: [&str; 14] = [
+    "preset",
+    "task",
+    "algorithm",
+    "seeds",
+    "epochs",
+    "test success (ours)",
+    "study: success",
+    "target",
+    "met",
+    "first epoch, 5-epoch mean ≥ 0.5",
+    "first epoch, 5-epoch mean ≥ 0.9",
+    "study: first epoch ≈ 1.0",
+    "wall time, min (median)",
+    "env steps",
+];
+
+fn result_cells(r: &Row) -> [String; 14] {
+    [
+        r.preset.to_string(),
+        r.task.to_string(),
+        r.algo.to_string(),
+        r.seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(" "),
+        r.epochs.clone(),
+        r.success.clone(),
+        r.study_success.into(),
+        r.target.clone(),
+        r.met.into(),
+        r.first_05.clone(),
+        r.first_09.clone(),
+        r.study_first.into(),
+        r.wall_min.clone(),
+        r.env_steps.clone(),
+    ]
+}
+
+/// Time per epoch and total training time (the study's Figure 6 and Table 1).
+pub struct Timing {
+    pub task: Task,
+    pub algo: Algo,
+    /// Seconds per epoch: ours (median over the timing runs), and where it came from.
+    pub epoch_s: Option<f64>,
+    pub source: &'static str,
+    /// Our total training wall time (median over seeds of the curve runs), minutes.
+    pub total_min: Option<f64>,
+    pub total_epochs: Option<usize>,
+}
+
+fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
+    let mut out = Vec::new();
+    for task in TASKS {
+        for algo in ALGOS {
+            let per = |g: &Groups, paper_only: bool| -> Option<f64> {
+                let mut v: Vec<f64> = g
+                    .iter()
+                    .filter(|((p, t, a), _)| {
+                        *t == task && *a == algo && (!paper_only || *p == Preset::Paper)
+                    })
+                    .flat_map(|(_, rs)| rs.iter().filter_map(|r| r.epoch_seconds()))
+                    .collect();
+                median(&mut v)
+            };
+            let (epoch_s, source) = match per(timed, false) {
+                Some(s) => (Some(s), "quiet timing run"),
+                None => (
+                    per(curves, false),
+                    "curve runs (machine shared: not a speed figure)",
+                ),
+            };
+            let mut totals: Vec<f64> = curves
+                .iter()
+                .filter(|((_, t, a), _)| *t == task && *a == algo)
+                .flat_map(|(_, rs)| {
+                    rs.iter()
+                        .filter_map(|r| r.epochs.last().map(|m| m.wall_s / 60.0))
+                })
+                .collect();
+            let total_epochs = curves
+                .iter()
+                .filter(|((_, t, a), _)| *t == task && *a == algo)
+                .flat_map(|(_, rs)| rs.iter().filter_map(|r| r.epochs.last().map(|m| m.epoch)))
+                .max();
+            out.push(Timing {
+                task,
+                algo,
+                epoch_s,
+                source,
+                total_min: median(&mut totals),
+                total_epochs,
+            });
+        }
+    }
+    out
+}
+
+fn markdown_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    let mut s = format!(
+        "| {} |\n|{}\n",
+        header.join(" | "),
+        "---|".repeat(header.len())
+    );
+    for r in rows {
+        let _ = writeln!(s, "| {} |", r.join(" | "));
+    }
+    s
+}
+
+fn csv_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    let q = |c: &str| {
+        if c.contains([',', '"', '\n']) {
+            format!("\"{}\"", c.replace('"', "\"\""))
+        } else {
+            c.to_string()
+        }
+    };
+    let mut s = header.iter().map(|h| q(h)).collect::<Vec<_>>().join(",") + "\n";
+    for r in rows {
+        s += &(r.iter().map(|c| q(c)).collect::<Vec<_>>().join(",") + "\n");
+    }
+    s
+}
+
+fn html_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn html_table(id: &str, header: &[&str], rows: &[Vec<String>]) -> String {
+    let mut s = format!("<table id=\"{id}\"><thead><tr>");
+    for h in header {
+        let _ = write!(s, "<th>{}</th>", html_escape(h));
+    }
+    s += "</tr></thead><tbody>\n";
+    for r in rows {
+        s += "<tr>";
+        for c in r {
+            let _ = write!(s, "<td>{}</td>", html_escape(c));
+        }
+        s += "</tr>\n";
+    }
+    s + "</tbody></table>\n"
+}
+
+const TIME_HEADER: [&str; 7] = [
+    "task",
+    "algorithm",
+    "s per epoch (ours)",
+    "from",
+    "study: s per epoch",
+    "training time (ours, median over seeds)",
+    "study: 400 epochs",
+];
+
+fn time_cells(t: &Timing) -> Vec<String> {
+    let s = study::of(t.task, t.algo);
+    vec![
+        t.task.to_string(),
+        t.algo.to_string(),
+        fmt_opt(t.epoch_s, 2),
+        t.source.into(),
+        format!("{:.1}", s.total_s / 400.0),
+        match (t.total_min, t.total_epochs) {
+            (Some(m), Some(e)) => format!("{m:.1} min ({e} epochs)"),
+            _ => "—".into(),
+        },
+        study::hms_text(s.total_s),
+    ]
+}
+
+pub fn run(args: ReportArgs) -> Result<()> {
+    let runs = discover(&args.runs)?;
+    let timed_runs = if args.timings.is_empty() {
+        Vec::new()
+    } else {
+        discover(&args.timings)?
+    };
+    let groups = group(&runs);
+    anyhow::ensure!(
+        !groups.is_empty(),
+        "no run with at least one epoch in {:?}",
+        args.runs
+    );
+    let timed = group(&timed_runs);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let font = crate::plot_cmd::load_font()?;
+    plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, font)
+        .map_err(|_| anyhow::anyhow!("the font for the figure labels could not be parsed"))?;
+
+    let mut images: Vec<(String, String)> = Vec::new();
+    let presets: Vec<Preset> = {
+        let mut p: Vec<Preset> = groups.keys().map(|k| k.0).collect();
+        p.dedup();
+        p
+    };
+    for &preset in &presets {
+        let name = format!("success-{preset}");
+        figures::success_grid(&groups, preset, &args.out, &name)?;
+        images.push((name, format!("Success rate against epoch, {preset} preset: median over seeds, min–max band (the study's Figures 2–5)")));
+        for task in TASKS {
+            if groups.keys().any(|k| k.0 == preset && k.1 == task) {
+                let name = format!("success-{preset}-{task}");
+                figures::success_task(&groups, preset, task, &args.out, &name)?;
+                images.push((name, format!("{task}, {preset} preset")));
+            }
+        }
+    }
+    let times = timings(&groups, &timed);
+    figures::epoch_times(&times, &args.out, "epoch-time")?;
+    images.push((
+        "epoch-time".into(),
+        "Seconds per epoch per task and algorithm, ours beside the study's (its Figure 6)".into(),
+    ));
+
+    let result_rows: Vec<Vec<String>> = rows(&groups)
+        .iter()
+        .map(|r| result_cells(r).to_vec())
+        .collect();
+    let time_rows: Vec<Vec<String>> = times.iter().map(time_cells).collect();
+    let write = |name: &str, text: &str| -> Result<()> {
+        let p = args.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    write("results.csv", &csv_table(&RESULT_HEADER, &result_rows))?;
+    write("times.csv", &csv_table(&TIME_HEADER, &time_rows))?;
+    let sources: Vec<String> = runs.iter().map(|r| r.dir.display().to_string()).collect();
+    let mut md = String::from("# fetchrl: the study, reproduced\n\n");
+    let _ = writeln!(
+        md,
+        "Runs: {} ({} groups). Test success is over each cell's `eval.json` (deterministic test \
+         episodes after the last epoch); the curves are the per-epoch test episodes.\n",
+        runs.len(),
+        groups.len()
+    );
+    md += "## Results\n\n";
+    md += &markdown_table(&RESULT_HEADER, &result_rows);
+    md += "\n## Time (the study's Table 1 and Figure 6)\n\n";
+    md += &markdown_table(&TIME_HEADER, &time_rows);
+    md += "\n## Figures\n\n";
+    for (name, caption) in &images {
+        let _ = writeln!(md, "![{caption}]({name}.png)\n");
+    }
+    write("report.md", &md)?;
+    write(
+        "index.html",
+        &index_html(&images, &result_rows, &time_rows, &sources),
+    )?;
+    println!(
+        "report: {} runs in {} groups → {} (index.html, report.md, results.csv, times.csv, {} figures as PNG + SVG)",
+        runs.len(),
+        groups.len(),
+        args.out.display(),
+        images.len()
+    );
+    Ok(())
+}
+
+fn index_html(
+    images: &[(String, String)],
+    results: &[Vec<String>],
+    times: &[Vec<String>],
+    sources: &[String],
+) -> String {
+    let mut s = String::from(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>fetchrl: the study, reproduced</title>\n\
+         <style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}\
+         td,th{border:1px solid #999;padding:3px 6px;font-size:13px}th{background:#eee}img{max-width:100%;border:1px solid #ddd}\
+         figure{margin:1em 0}</style></head><body>\n<h1>fetchrl: the study, reproduced</h1>\n",
+    );
+    s += "<h2>Results</h2>\n";
+    s += &html_table("results", &RESULT_HEADER, results);
+    s += "<h2>Time (the study's Table 1 and Figure 6)</h2>\n";
+    s += &html_table("times", &TIME_HEADER, times);
+    s += "<h2>Figures</h2>\n";
+    for (name, caption) in images {
+        let _ = writeln!(
+            s,
+            "<figure><img src=\"{name}.png\" alt=\"{c}\"><figcaption>{c} (<a href=\"{name}.svg\">SVG</a>)</figcaption></figure>",
+            c = html_escape(caption)
+        );
+    }
+    s += "<h2>Runs</h2>\n<ul>";
+    for r in sources {
+        let _ = write!(s, "<li>{}</li>", html_escape(r));
+    }
+    // What a headless browser's test reads back: how many images decoded, how many table cells.
+    s += "</ul>\n<script>window.addEventListener('load',()=>{const imgs=[...document.images];\
+         document.body.dataset.images=imgs.length;\
+         document.body.dataset.imagesLoaded=imgs.filter(i=>i.complete&&i.naturalWidth>0).length;\
+         document.body.dataset.resultCells=document.querySelectorAll('#results td').length;\
+         document.body.dataset.timeCells=document.querySelectorAll('#times td').length;});</script>\n";
+    s + "</body></html>\n"
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_with(success: &[f64], epoch_s: f64) -> Run {
+        let epochs = success
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                serde_json::from_value(serde_json::json!({
+                    "epoch": i + 1, "success_rate": s, "mean_final_distance": 0.1,
+                    "env_steps": (i + 1) * 2500, "episodes": (i + 1) * 50, "updates": 0,
+                    "wall_s": 3.0 + epoch_s * i as f64, "critic_loss": 0.0, "actor_loss": 0.0,
+                    "q_mean": 0.0, "alpha": null, "weight_version": 0,
+                }))
+                .expect("metrics")
+            })
+            .collect();
+        Run {
+            dir: PathBuf::from("x"),
+            cfg: TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg),
+            epochs,
+            eval: None,
+        }
+    }
+
+    #[test]
+    fn first_epoch_of_a_5_epoch_mean_and_seconds_per_epoch() {
+        let r = run_with(&[0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.0, 1.0, 1.0], 2.5);
+        // Means of epochs 1–5: 0.4; 2–6: 0.6; 4–8: 0.88; 5–9: 0.96.
+        assert_eq!(r.first_mean_at_least(0.5), Some(6));
+        assert_eq!(r.first_mean_at_least(0.9), Some(9));
+        assert_eq!(r.first_mean_at_least(1.0), None);
+        assert_eq!(run_with(&[1.0; 4], 1.0).first_mean_at_least(0.5), None);
+        assert_eq!(r.epoch_seconds(), Some(2.5));
+        assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), Some(2.5));
+    }
+}

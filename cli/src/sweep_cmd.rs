@@ -1,0 +1,576 @@
+//! `fetchrl sweep`: a grid of runs (task × algorithm × seed), one run directory per cell, each
+//! trained by a `fetchrl train` child process and then tested on deterministic episodes
+//! (`eval.json`). Resumable from the files alone: a cell with `eval.json` is done, one with a
+//! checkpoint resumes from it, one that failed is reported and the grid goes on.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use agents::Algo;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fetch_env::Task;
+use indicatif::{ProgressBar, ProgressStyle};
+use learner::Preset;
+use serde::{Deserialize, Serialize};
+
+#[derive(Args)]
+pub struct SweepArgs {
+    /// Tasks, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub tasks: Vec<Task>,
+    /// Algorithms, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub algos: Vec<Algo>,
+    /// Seeds, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    pub seeds: Vec<u64>,
+    #[arg(long, default_value = "fast")]
+    pub preset: Preset,
+    /// Epochs per cell (default: the preset's).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override any config field in every cell (as `train --set`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// The grid's directory: one run directory per cell, `<task>-<algo>-s<seed>`, and sweep.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Cells trained at once.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Actor processes per cell (default: train's).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Deterministic test episodes of each finished cell (eval.json).
+    #[arg(long, default_value_t = 100)]
+    pub eval_episodes: usize,
+}
+
+/// Where a cell stands, read from its run directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "state")]
+pub enum CellState {
+    Pending,
+    /// Has a checkpoint: training resumes from it.
+    Interrupted {
+        epochs_done: usize,
+    },
+    Running {
+        epochs_done: usize,
+    },
+    /// Trained to its last epoch; the test episodes remain.
+    Trained,
+    Done {
+        success_rate: f64,
+        episodes: usize,
+    },
+    Failed {
+        error: String,
+    },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Cell {
+    pub name: String,
+    pub task: Task,
+    pub algo: Algo,
+    pub seed: u64,
+    #[serde(flatten)]
+    pub state: CellState,
+    /// Wall time this sweep spent on the cell (training and test episodes).
+    pub wall_s: f64,
+}
+
+/// `RUNS/sweep.json`: the command and every cell's state, rewritten at each change.
+#[derive(Serialize)]
+struct Manifest<'a> {
+    command: Vec<String>,
+    preset: Preset,
+    epochs: Option<usize>,
+    overrides: &'a [String],
+    cells: &'a [Cell],
+}
+
+pub fn cell_name(task: Task, algo: Algo, seed: u64) -> String {
+    format!("{task}-{algo}-s{seed}")
+}
+
+/// Epochs in a run's metrics.jsonl (the last epoch logged).
+pub fn epochs_logged(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<learner::EpochMetrics>(l).ok())
+        .map_or(0, |m| m.epoch)
+}
+
+/// A cell's `eval.json`, when it has a valid one.
+pub fn read_eval(run: &Path) -> Option<(f64, usize)> {
+    let text = std::fs::read_to_string(run.join("eval.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    Some((
+        v["success_rate"].as_f64()?,
+        v["episodes"].as_u64()? as usize,
+    ))
+}
+
+/// The state of a cell from its files: what a fresh sweep over the same directory finds.
+fn state_of(run: &Path, epochs: usize) -> CellState {
+    if let Some((success_rate, episodes)) = read_eval(run) {
+        return CellState::Done {
+            success_rate,
+            episodes,
+        };
+    }
+    let epochs_done = epochs_logged(run);
+    if !learner::checkpoint::dir_of(run).join("state.json").exists() {
+        return CellState::Pending;
+    }
+    if epochs_done >= epochs {
+        CellState::Trained
+    } else {
+        CellState::Interrupted { epochs_done }
+    }
+}
+
+/// One cell's child process: training, then the test episodes.
+struct Job {
+    cell: usize,
+    child: Child,
+    stage: Stage,
+    started: Instant,
+}
+
+#[derive(PartialEq)]
+enum Stage {
+    Train,
+    Eval,
+}
+
+struct Sweep {
+    args: SweepArgs,
+    cells: Vec<Cell>,
+    jobs: Vec<Job>,
+    /// The epochs a cell trains to (--epochs, else the preset's for the cell).
+    targets: Vec<usize>,
+    bar: ProgressBar,
+}
+
+impl Sweep {
+    fn new(args: SweepArgs) -> Result<Sweep> {
+        anyhow::ensure!(args.jobs > 0, "--jobs must be at least 1");
+        anyhow::ensure!(args.eval_episodes > 0, "--eval-episodes must be positive");
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        let (mut cells, mut targets) = (Vec::new(), Vec::new());
+        for &task in &args.tasks {
+            for &algo in &args.algos {
+                for &seed in &args.seeds {
+                    let name = cell_name(task, algo, seed);
+                    let cfg = learner::TrainConfig::resolve_layers(
+                        args.preset,
+                        task,
+                        algo,
+                        &[],
+                        None,
+                        &args.overrides,
+                    )
+                    .with_context(|| format!("the config of cell {name}"))?;
+                    let target = args.epochs.unwrap_or(cfg.epochs);
+                    let state = state_of(&args.out.join(&name), target);
+                    cells.push(Cell {
+                        name,
+                        task,
+                        algo,
+                        seed,
+                        state,
+                        wall_s: 0.0,
+                    });
+                    targets.push(target);
+                }
+            }
+        }
+        let bar = ProgressBar::new(cells.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:20}] {pos}/{len} cells  {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Ok(Sweep {
+            args,
+            cells,
+            jobs: Vec::new(),
+            targets,
+            bar,
+        })
+    }
+
+    fn dir(&self, cell: usize) -> PathBuf {
+        self.args.out.join(&self.cells[cell].name)
+    }
+
+    fn write_manifest(&self) -> Result<()> {
+        let m = Manifest {
+            command: std::env::args().collect(),
+            preset: self.args.preset,
+            epochs: self.args.epochs,
+            overrides: &self.args.overrides,
+            cells: &self.cells,
+        };
+        let path = self.args.out.join("sweep.json");
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&m)?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The next cell that needs work and has no job.
+    fn next_cell(&self) -> Option<usize> {
+        (0..self.cells.len()).find(|&i| {
+            !self.jobs.iter().any(|j| j.cell == i)
+                && matches!(
+                    self.cells[i].state,
+                    CellState::Pending | CellState::Interrupted { .. } | CellState::Trained
+                )
+        })
+    }
+
+    fn start(&mut self, cell: usize) -> Result<()> {
+        let dir = self.dir(cell);
+        let c = &self.cells[cell];
+        let epochs = self.targets[cell].to_string();
+        let (args, stage): (Vec<String>, Stage) = match &c.state {
+            CellState::Trained => (
+                vec![
+                    "eval".into(),
+                    "--checkpoint".into(),
+                    dir.display().to_string(),
+                    "--episodes".into(),
+                    self.args.eval_episodes.to_string(),
+                ],
+                Stage::Eval,
+            ),
+            CellState::Interrupted { .. } => (
+                vec![
+                    "train".into(),
+                    "--resume".into(),
+                    dir.display().to_string(),
+                    "--epochs".into(),
+                    epochs,
+                ],
+                Stage::Train,
+            ),
+            _ => {
+                let mut a: Vec<String> = vec![
+                    "train".into(),
+                    "--task".into(),
+                    c.task.to_string(),
+                    "--algo".into(),
+                    c.algo.to_string(),
+                    "--preset".into(),
+                    self.args.preset.to_string(),
+                    "--seed".into(),
+                    c.seed.to_string(),
+                    "--epochs".into(),
+                    epochs,
+                    "--out".into(),
+                    dir.display().to_string(),
+                ];
+                for o in &self.args.overrides {
+                    a.extend(["--set".into(), o.clone()]);
+                }
+                (a, Stage::Train)
+            }
+        };
+        let mut args = args;
+        if stage == Stage::Train {
+            args.extend(["--quiet".into(), "--json".into()]);
+            if let Some(n) = self.args.actors {
+                args.extend(["--actors".into(), n.to_string()]);
+            }
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let child = spawn_child(&args, &dir, &stage)?;
+        let epochs_done = epochs_logged(&dir);
+        if stage == Stage::Train {
+            self.cells[cell].state = CellState::Running { epochs_done };
+        }
+        self.jobs.push(Job {
+            cell,
+            child,
+            stage,
+            started: Instant::now(),
+        });
+        self.write_manifest()
+    }
+
+    /// Reaps finished jobs and moves their cells on.
+    fn poll(&mut self) -> Result<bool> {
+        let mut changed = false;
+        let mut i = 0;
+        while i < self.jobs.len() {
+            let Some(status) = self.jobs[i].child.try_wait()? else {
+                let dir = self.dir(self.jobs[i].cell);
+                if let CellState::Running { epochs_done } = &mut self.cells[self.jobs[i].cell].state
+                {
+                    *epochs_done = epochs_logged(&dir);
+                }
+                i += 1;
+                continue;
+            };
+            let job = self.jobs.swap_remove(i);
+            let dir = self.dir(job.cell);
+            let cell = &mut self.cells[job.cell];
+            cell.wall_s += job.started.elapsed().as_secs_f64();
+            cell.state = if status.success() {
+                match job.stage {
+                    Stage::Train => match state_of(&dir, self.targets[job.cell]) {
+                        CellState::Trained => CellState::Trained,
+                        s => CellState::Failed {
+                            error: format!("train exited cleanly but the cell is {s:?}"),
+                        },
+                    },
+                    Stage::Eval => finish_eval(&dir)?,
+                }
+            } else {
+                let log = dir.join(log_name(&job.stage));
+                CellState::Failed {
+                    error: format!(
+                        "{} {status}; last lines of {}: {}",
+                        log_name(&job.stage).trim_end_matches(".log"),
+                        log.display(),
+                        tail(&log, 3)
+                    ),
+                }
+            };
+            if let CellState::Failed { error } = &cell.state {
+                say(&self.bar, format!("sweep: {} failed: {error}", cell.name));
+            }
+            if let CellState::Done { success_rate, .. } = &cell.state {
+                say(
+                    &self.bar,
+                    format!(
+                        "sweep: {} done: success {success_rate:.2} over {} test episodes, {:.1} min",
+                        cell.name,
+                        self.args.eval_episodes,
+                        cell.wall_s / 60.0
+                    ),
+                );
+            }
+            changed = true;
+        }
+        if changed {
+            self.write_manifest()?;
+        }
+        Ok(changed)
+    }
+
+    fn progress(&self) {
+        let finished = self
+            .cells
+            .iter()
+            .filter(|c| matches!(c.state, CellState::Done { .. } | CellState::Failed { .. }))
+            .count();
+        let failed = self
+            .cells
+            .iter()
+            .filter(|c| matches!(c.state, CellState::Failed { .. }))
+            .count();
+        let running: Vec<String> = self
+            .jobs
+            .iter()
+            .map(|j| {
+                let c = &self.cells[j.cell];
+                match (&c.state, &j.stage) {
+                    (CellState::Running { epochs_done }, _) => {
+                        format!("{} epoch {epochs_done}/{}", c.name, self.targets[j.cell])
+                    }
+                    _ => format!("{} testing", c.name),
+                }
+            })
+            .collect();
+        self.bar.set_position(finished as u64);
+        self.bar.set_message(format!(
+            "{}{}",
+            running.join(", "),
+            if failed > 0 {
+                format!("  ({failed} failed)")
+            } else {
+                String::new()
+            }
+        ));
+    }
+
+    /// SIGTERM to every child (a training child checkpoints and stops its roles), then waits.
+    fn stop_children(&mut self) {
+        for j in &self.jobs {
+            // SAFETY: kill(2) on our own child's pid; no memory is touched.
+            unsafe {
+                libc::kill(j.child.id() as libc::pid_t, libc::SIGTERM);
+            }
+        }
+        for j in &mut self.jobs {
+            let _ = j.child.wait();
+        }
+        self.jobs.clear();
+    }
+}
+
+/// A line above the progress bar, or on stderr when there is no bar (not a terminal).
+fn say(bar: &ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
+fn log_name(stage: &Stage) -> &'static str {
+    match stage {
+        Stage::Train => "sweep-train.log",
+        Stage::Eval => "sweep-eval.log",
+    }
+}
+
+/// Starts `fetchrl ARGS` for a cell: stderr to the cell's log, stdout to a file beside it, and
+/// SIGTERM to the child if this process dies (a killed sweep leaves no training behind).
+fn spawn_child(args: &[String], dir: &Path, stage: &Stage) -> Result<Child> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe().context("locating the fetchrl binary")?;
+    let log = dir.join(log_name(stage));
+    let err = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let out_path = match stage {
+        Stage::Train => dir.join("sweep-train.json"),
+        Stage::Eval => dir.join("eval.json.tmp"),
+    };
+    let out = std::fs::File::create(&out_path)
+        .with_context(|| format!("creating {}", out_path.display()))?;
+    let mut cmd = Command::new(exe);
+    cmd.args(args).stdin(Stdio::null()).stdout(out).stderr(err);
+    // SAFETY: prctl(2) only, between fork and exec; it touches no memory of this process.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.spawn()
+        .with_context(|| format!("starting fetchrl {}", args.join(" ")))
+}
+
+/// Moves a finished eval's output into place once it parses.
+fn finish_eval(dir: &Path) -> Result<CellState> {
+    let tmp = dir.join("eval.json.tmp");
+    let text =
+        std::fs::read_to_string(&tmp).with_context(|| format!("reading {}", tmp.display()))?;
+    let line = text.lines().last().unwrap_or_default().to_string();
+    if serde_json::from_str::<serde_json::Value>(&line).is_err() {
+        return Ok(CellState::Failed {
+            error: format!("eval printed no JSON: {line:?}"),
+        });
+    }
+    std::fs::write(&tmp, format!("{line}\n"))?;
+    std::fs::rename(&tmp, dir.join("eval.json"))?;
+    Ok(match read_eval(dir) {
+        Some((success_rate, episodes)) => CellState::Done {
+            success_rate,
+            episodes,
+        },
+        None => CellState::Failed {
+            error: "eval.json lacks success_rate or episodes".into(),
+        },
+    })
+}
+
+fn tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let v: Vec<&str> = text.lines().collect();
+    v[v.len().saturating_sub(lines)..].join(" | ")
+}
+
+pub fn run(args: SweepArgs) -> Result<()> {
+    let shutdown = crate::roles_cmd::shutdown_flag()?;
+    let mut sweep = Sweep::new(args)?;
+    let done_before = sweep
+        .cells
+        .iter()
+        .filter(|c| matches!(c.state, CellState::Done { .. }))
+        .count();
+    eprintln!(
+        "sweep: {} cells in {} ({done_before} done already), {} at a time",
+        sweep.cells.len(),
+        sweep.args.out.display(),
+        sweep.args.jobs
+    );
+    sweep.write_manifest()?;
+    loop {
+        if shutdown.load(Ordering::Relaxed) {
+            say(
+                &sweep.bar,
+                "sweep: stopping: the running cells checkpoint and stop".into(),
+            );
+            sweep.stop_children();
+            for c in &mut sweep.cells {
+                if let CellState::Running { epochs_done } = c.state {
+                    c.state = CellState::Interrupted { epochs_done };
+                }
+            }
+            sweep.write_manifest()?;
+            bail!("interrupted; run the same command again to resume");
+        }
+        while sweep.jobs.len() < sweep.args.jobs {
+            match sweep.next_cell() {
+                Some(cell) => sweep.start(cell)?,
+                None => break,
+            }
+        }
+        if sweep.jobs.is_empty() {
+            break;
+        }
+        sweep.poll()?;
+        sweep.progress();
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    sweep.bar.finish_and_clear();
+    let failed: Vec<&Cell> = sweep
+        .cells
+        .iter()
+        .filter(|c| matches!(c.state, CellState::Failed { .. }))
+        .collect();
+    for c in &sweep.cells {
+        let what = match &c.state {
+            CellState::Done {
+                success_rate,
+                episodes,
+            } => format!("success {success_rate:.2} over {episodes} test episodes"),
+            CellState::Failed { error } => format!("FAILED: {error}"),
+            s => format!("{s:?}"),
+        };
+        eprintln!("  {:<28} {what}", c.name);
+    }
+    eprintln!(
+        "sweep: {} of {} cells done; manifest {}; next: fetchrl report {} --out REPORT_DIR",
+        sweep.cells.len() - failed.len(),
+        sweep.cells.len(),
+        sweep.args.out.join("sweep.json").display(),
+        sweep.args.out.display()
+    );
+    if !failed.is_empty() {
+        bail!(
+            "{} cell(s) failed: {} (rerun to retry them)",
+            failed.len(),
+            failed
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(())
+}
