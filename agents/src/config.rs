@@ -226,6 +226,24 @@ impl AgentConfig {
         if self.sac.alpha <= 0.0 {
             return bad(format!("sac.alpha = {} must be positive", self.sac.alpha));
         }
+        if !(self.action_l2 >= 0.0 && self.action_l2.is_finite()) {
+            return bad(format!("action_l2 = {} must be ≥ 0", self.action_l2));
+        }
+        let (b1, b2) = self.adam_betas;
+        if !((0.0..1.0).contains(&b1) && (0.0..1.0).contains(&b2)) {
+            return bad(format!("adam_betas = ({b1}, {b2}): each must be in [0, 1)"));
+        }
+        if !(self.adam_eps > 0.0 && self.adam_eps.is_finite()) {
+            return bad(format!("adam_eps = {} must be positive", self.adam_eps));
+        }
+        for (name, v) in [
+            ("td3.policy_noise", self.td3.policy_noise),
+            ("td3.noise_clip", self.td3.noise_clip),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(format!("{name} = {v} must be ≥ 0"));
+            }
+        }
         Ok(())
     }
 }

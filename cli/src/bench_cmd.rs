@@ -48,6 +48,9 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The learner's load ceiling: synthetic gRPC and shared-memory actors against a real
+    /// learner on loopback (episodes/s stored, RSS, GetStatus latency, one stalled actor).
+    Ingest(crate::bench_ingest::IngestArgs),
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -74,6 +77,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             torch,
             json,
         } => learner(algo, threads, batch, hidden, updates, rounds, torch, json),
+        BenchCommand::Ingest(args) => crate::bench_ingest::run(args),
     }
 }
 
@@ -572,6 +576,24 @@ fn grpc_bench(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
 
 /// What both transport benchmarks send: a real Push episode (encoded) and the 3×256 DDPG actor's
 /// weights record, with the config and shape they belong to.
+/// A recorded Push episode (paper preset shapes) as a template and an encoder that gives it
+/// any actor id and sequence: what `bench ingest`'s synthetic actors send.
+pub fn recorded_episode() -> Result<grpc::load::Record> {
+    use transport::wire::EpisodeRecord;
+    let f = transport_fixture()?;
+    let mut template = EpisodeRecord::default();
+    template.decode_into(&f.episode, fetch_env::Task::Push, &f.shape)?;
+    let shape = f.shape;
+    Ok(std::sync::Arc::new(move |actor_id, sequence| {
+        let mut r = template.clone();
+        r.actor_id = actor_id;
+        r.sequence = sequence;
+        let mut out = Vec::new();
+        r.encode(fetch_env::Task::Push, &shape, &mut out);
+        out
+    }))
+}
+
 struct TransportFixture {
     cfg: learner::TrainConfig,
     shape: replay::EpisodeShape,

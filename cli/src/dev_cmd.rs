@@ -27,6 +27,14 @@ pub enum DevCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Trains one tiny epoch, then checkpoints `--saves` times into `--run-dir`, saying
+    /// "saved N" after each: a test kills it mid-write and checks what is left restores.
+    CheckpointLoop {
+        #[arg(long)]
+        run_dir: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        saves: usize,
+    },
 }
 
 pub fn run(cmd: DevCommand) -> Result<()> {
@@ -37,7 +45,36 @@ pub fn run(cmd: DevCommand) -> Result<()> {
             threads,
             out,
         } => dump(algo, updates, threads, out),
+        DevCommand::CheckpointLoop { run_dir, saves } => checkpoint_loop(&run_dir, saves),
     }
+}
+
+fn checkpoint_loop(run: &std::path::Path, saves: usize) -> Result<()> {
+    let sets: Vec<String> = [
+        "episodes_per_epoch=2",
+        "updates_per_episode=2",
+        "eval_episodes=1",
+    ]
+    .map(String::from)
+    .to_vec();
+    let cfg = learner::TrainConfig::resolve(
+        learner::Preset::Baselines,
+        fetch_env::Task::Push,
+        Algo::Sac,
+        None,
+        &sets,
+    )?;
+    let assets = fetch_env::Assets::locate()?;
+    let mut t = learner::Trainer::new(cfg, &assets)?;
+    t.run_epoch(|_, _| {})?;
+    std::fs::create_dir_all(run).with_context(|| format!("creating {}", run.display()))?;
+    for i in 1..=saves {
+        // The epoch counter tells the saves apart.
+        t.core_mut().counters_mut().epoch = i;
+        learner::checkpoint::save(t.core(), run)?;
+        println!("saved {i}");
+    }
+    Ok(())
 }
 
 fn net_tensors(nets: &Nets, prefix: &str) -> Vec<Tensor> {

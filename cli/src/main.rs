@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench_cmd;
+mod bench_ingest;
 mod dev_cmd;
 mod env_cmd;
 mod launch;

@@ -168,6 +168,17 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         report.refusals.dropped,
         report.last_success.map_or("n/a".into(), |s| format!("{s:.2}"))
     );
+    anyhow::ensure!(
+        !report.last_checkpoint_failed,
+        "the last checkpoint could not be written ({} failed in all); {} holds {}",
+        report.checkpoint_failures,
+        checkpoint::dir_of(dir).display(),
+        report
+            .last_checkpoint_epoch
+            .map_or("no checkpoint of this session".into(), |e| format!(
+                "the checkpoint of epoch {e}"
+            ))
+    );
     Ok(())
 }
 

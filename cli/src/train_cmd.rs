@@ -237,6 +237,8 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         cfg.updates_per_episode, cfg.agent.threads, run.display()
     );
     let mut last_success = f64::NAN;
+    // The last checkpoint written, and the error of the last attempt if it failed.
+    let mut saved: (Option<usize>, Option<learner::Error>) = (None, None);
     while trainer.counters().epoch < cfg.epochs {
         let t0 = std::time::Instant::now();
         let (steps0, updates0) = (trainer.counters().env_steps, trainer.agent().updates());
@@ -250,8 +252,13 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
             ));
         })?;
         last_success = m.success_rate;
-        log.append(&m, &[])
-            .with_context(|| format!("writing {}", log.path().display()))?;
+        if let Err(e) = log.append(&m, &[]) {
+            eprintln!(
+                "trainer: {}: {e}; {} epoch(s) kept in memory until the disk has room",
+                log.path().display(),
+                log.pending()
+            );
+        }
         let secs = t0.elapsed().as_secs_f64();
         let line = format!(
             "epoch {:>3}  success {:.2}  dist {:.3}  critic {:.4}  q {:.2}  {:.0} env steps/s  {:.0} updates/s  {:.1} s",
@@ -265,10 +272,33 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         }
         bar.inc(1);
         if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs {
-            checkpoint::save(trainer.core(), run)?;
+            // A failure (a full disk) leaves the previous checkpoint intact; training goes on.
+            match checkpoint::save(trainer.core(), run) {
+                Ok(()) => saved = (Some(m.epoch), None),
+                Err(e) => {
+                    eprintln!(
+                        "trainer: checkpoint at epoch {} failed: {e}; {}; training goes on",
+                        m.epoch,
+                        saved.0.map_or(
+                            "no earlier checkpoint of this session".into(),
+                            |ep| format!("the checkpoint of epoch {ep} is intact")
+                        )
+                    );
+                    saved.1 = Some(e);
+                }
+            }
         }
     }
     bar.finish_and_clear();
+    if let Some(e) = saved.1 {
+        anyhow::bail!("the last checkpoint could not be written: {e}");
+    }
+    anyhow::ensure!(
+        log.pending() == 0,
+        "{} epoch(s) could not be written to {}",
+        log.pending(),
+        log.path().display()
+    );
     Ok(())
 }
 

@@ -218,7 +218,13 @@ pub fn run(
                 alpha: (!s.alpha.is_nan()).then_some(s.alpha),
                 weight_version: Some(record.version),
             };
-            log.append(&line, &record.actor_episodes).map_err(io)?;
+            if let Err(e) = log.append(&line, &record.actor_episodes) {
+                eprintln!(
+                    "evaluator: {}: {e}; {} epoch(s) kept in memory until the disk has room",
+                    log.path().display(),
+                    log.pending()
+                );
+            }
             EvalRecord {
                 run_id: opts.ipc.run_id,
                 epoch: epoch as u32,

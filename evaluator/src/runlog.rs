@@ -25,6 +25,11 @@ pub struct RunLog {
     tb: Option<EventWriter>,
     /// The last epoch written (from the file on open), for rates and for skipping epochs.
     last: Option<EpochMetrics>,
+    /// Lines not yet in the file (a full disk): written, in order, at the next append.
+    pending: Vec<String>,
+    /// The file's length after its last whole line: a line cut short by a full disk is cut
+    /// back to here, so the file only ever holds whole lines.
+    good_len: u64,
 }
 
 impl RunLog {
@@ -41,6 +46,7 @@ impl RunLog {
             .create(true)
             .append(true)
             .open(&path)?;
+        let good_len = jsonl.metadata()?.len();
         let tb = EventWriter::create(&tb_dir(run_dir), writer)
             .map_err(|e| eprintln!("{writer}: no TensorBoard log: {e}"))
             .ok();
@@ -49,6 +55,8 @@ impl RunLog {
             jsonl,
             tb,
             last,
+            pending: Vec::new(),
+            good_len,
         })
     }
 
@@ -63,9 +71,13 @@ impl RunLog {
 
     /// Appends the epoch's line and its scalars; `actors` are the episodes each actor delivered
     /// (empty in a single-process run).
+    ///
+    /// A line that cannot be written (a full disk) is kept and written before the next one: the
+    /// error is returned (to be said), the epoch is not lost, and the file never holds half a line.
     pub fn append(&mut self, m: &EpochMetrics, actors: &[ActorEpisodes]) -> std::io::Result<()> {
         let text = serde_json::to_string(m).expect("metrics serialise");
-        writeln!(self.jsonl, "{text}").and_then(|()| self.jsonl.flush())?;
+        self.pending.push(format!("{text}\n"));
+        let written = self.flush_pending();
         if let Some(tb) = &mut self.tb {
             if let Err(e) = write_scalars(tb, m, self.last.as_ref(), actors) {
                 eprintln!("TensorBoard log stopped: {e}");
@@ -73,6 +85,28 @@ impl RunLog {
             }
         }
         self.last = Some(m.clone());
+        written
+    }
+
+    /// Lines waiting for the disk.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    fn flush_pending(&mut self) -> std::io::Result<()> {
+        while let Some(line) = self.pending.first() {
+            if let Err(e) = self
+                .jsonl
+                .write_all(line.as_bytes())
+                .and_then(|()| self.jsonl.flush())
+            {
+                // Appends go to the end whatever the offset: cutting back is enough.
+                let _ = self.jsonl.set_len(self.good_len);
+                return Err(e);
+            }
+            self.good_len += line.len() as u64;
+            self.pending.remove(0);
+        }
         Ok(())
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod client;
 pub mod link;
+pub mod load;
 pub mod remote;
 pub mod server;
 

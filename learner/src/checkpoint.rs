@@ -5,7 +5,8 @@
 //! `replay.safetensors` (the buffer). Written to a temporary directory and renamed into place, so
 //! a crash mid-write leaves the previous checkpoint intact.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use mlp::io::{mlp_tensors, read_mlp, read_tensor, to_bytes, Tensor};
@@ -33,12 +34,19 @@ struct State {
     obs_count: f64,
     goal_count: f64,
     replay_stored: u64,
+    /// CRC-32C of every other file of the checkpoint, checked on restore: a truncated or
+    /// corrupted file is refused by name (absent in checkpoints written before it was added).
+    #[serde(default)]
+    files: BTreeMap<String, u32>,
 }
 
+/// The checkpoint's files besides state.json, in the order they are written.
+const FILES: [&str; 3] = ["state.safetensors", "replay.safetensors", "config.toml"];
+
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io {
+    move |error| Error::Io {
         path: path.display().to_string(),
-        source,
+        error,
     }
 }
 
@@ -123,6 +131,16 @@ pub fn save(trainer: &LearnerCore, run: &Path) -> Result<(), Error> {
         Tensor::from_slice("desired", vec![des.len()], des),
         Tensor::from_slice("actions", vec![act.len()], act),
     ];
+    let mut meta = HashMap::new();
+    meta.insert("algo".to_string(), trainer.cfg.agent.algo.to_string());
+    meta.insert("task".to_string(), trainer.cfg.task.to_string());
+    let tmp = run.join("checkpoint.tmp");
+    let err = |e: mlp::io::IoError| bad(&tmp, e.to_string());
+    let contents: [Vec<u8>; 3] = [
+        to_bytes(&t, Some(meta)).map_err(err)?,
+        to_bytes(&replay, None).map_err(err)?,
+        trainer.cfg.to_toml().into_bytes(),
+    ];
     let state = State {
         format_version: FORMAT_VERSION,
         counters: trainer.counters,
@@ -135,36 +153,118 @@ pub fn save(trainer: &LearnerCore, run: &Path) -> Result<(), Error> {
         obs_count: ocount,
         goal_count: gcount,
         replay_stored: stored,
+        files: FILES
+            .iter()
+            .zip(&contents)
+            .map(|(name, bytes)| (name.to_string(), crc32c::crc32c(bytes)))
+            .collect(),
     };
-    let mut meta = HashMap::new();
-    meta.insert("algo".to_string(), trainer.cfg.agent.algo.to_string());
-    meta.insert("task".to_string(), trainer.cfg.task.to_string());
-
-    let final_dir = dir_of(run);
-    let tmp = run.join("checkpoint.tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let err = |e: mlp::io::IoError| bad(&tmp, e.to_string());
-    std::fs::write(
-        tmp.join("state.safetensors"),
-        to_bytes(&t, Some(meta)).map_err(err)?,
-    )
-    .map_err(io(&tmp))?;
-    std::fs::write(
-        tmp.join("replay.safetensors"),
-        to_bytes(&replay, None).map_err(err)?,
-    )
-    .map_err(io(&tmp))?;
     let json = serde_json::to_string_pretty(&state).map_err(|e| bad(&tmp, e.to_string()))?;
-    std::fs::write(tmp.join("state.json"), json).map_err(io(&tmp))?;
-    std::fs::write(tmp.join("config.toml"), trainer.cfg.to_toml()).map_err(io(&tmp))?;
-    if final_dir.exists() {
-        std::fs::remove_dir_all(&final_dir).map_err(io(&final_dir))?;
+    let written = write_dir(&tmp, &contents, json.as_bytes());
+    if let Err(e) = written.and_then(|()| swap_in(&tmp, &dir_of(run), run)) {
+        // Frees what the attempt took (a full disk); the previous checkpoint is untouched.
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
     }
-    std::fs::rename(&tmp, &final_dir).map_err(io(&final_dir))?;
     Ok(())
+}
+
+/// Writes the checkpoint's files into a fresh `tmp` and makes them durable.
+fn write_dir(tmp: &Path, contents: &[Vec<u8>; 3], state_json: &[u8]) -> Result<(), Error> {
+    if tmp.exists() {
+        std::fs::remove_dir_all(tmp).map_err(io(tmp))?;
+    }
+    std::fs::create_dir_all(tmp).map_err(io(tmp))?;
+    let names = FILES.iter().chain(std::iter::once(&"state.json"));
+    for (name, bytes) in names.zip(contents.iter().map(Vec::as_slice).chain([state_json])) {
+        let path = tmp.join(name);
+        let mut f = std::fs::File::create(&path).map_err(io(&path))?;
+        f.write_all(bytes)
+            .and_then(|()| f.sync_all())
+            .map_err(io(&path))?;
+    }
+    sync_dir(tmp)
+}
+
+/// Puts `tmp` in place of `dest` in one step: at every instant `dest` is either the previous
+/// checkpoint or the new one (a kill or a power cut mid-way leaves one of the two).
+fn swap_in(tmp: &Path, dest: &Path, run: &Path) -> Result<(), Error> {
+    if dest.exists() {
+        exchange(tmp, dest).map_err(io(dest))?;
+        // `tmp` now holds the previous checkpoint.
+        std::fs::remove_dir_all(tmp).map_err(io(tmp))?;
+    } else {
+        std::fs::rename(tmp, dest).map_err(io(dest))?;
+    }
+    sync_dir(run)
+}
+
+/// renameat2(RENAME_EXCHANGE): swaps two paths atomically (Linux ≥ 3.15).
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes())
+            .map_err(|_| std::io::Error::other("a path with a NUL byte"))
+    };
+    let (a, b) = (c(a)?, c(b)?);
+    // SAFETY: two valid NUL-terminated paths; the call reads them and touches no other memory.
+    let r = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+fn sync_dir(dir: &Path) -> Result<(), Error> {
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(io(dir))
+}
+
+/// Reads a checkpoint file and checks it against the CRC recorded in state.json.
+fn read_checked(dir: &Path, name: &str, files: &BTreeMap<String, u32>) -> Result<Vec<u8>, Error> {
+    let path = dir.join(name);
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    if let Some(&want) = files.get(name) {
+        let got = crc32c::crc32c(&bytes);
+        if got != want {
+            return Err(bad(
+                &path,
+                format!(
+                    "CRC-32C {got:#010x} of {} bytes is not the {want:#010x} recorded in \
+                     state.json: the file is truncated or corrupt",
+                    bytes.len()
+                ),
+            ));
+        }
+    }
+    Ok(bytes)
+}
+
+fn read_state(dir: &Path) -> Result<State, Error> {
+    let state_path = dir.join("state.json");
+    let state: State =
+        serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(io(&state_path))?)
+            .map_err(|e| bad(&state_path, e.to_string()))?;
+    if state.format_version != FORMAT_VERSION {
+        return Err(bad(
+            &state_path,
+            format!(
+                "format {} is not the supported {FORMAT_VERSION}",
+                state.format_version
+            ),
+        ));
+    }
+    Ok(state)
 }
 
 fn read_net(st: &SafeTensors<'_>, net: &mut Mlp, prefix: &str, path: &Path) -> Result<(), Error> {
@@ -185,8 +285,11 @@ fn read_flat<T: mlp::Scalar + mlp::io::ToLeBytes>(
 
 /// The run configuration saved with a checkpoint.
 pub fn load_config(run: &Path) -> Result<TrainConfig, Error> {
-    let path = dir_of(run).join("config.toml");
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let dir = dir_of(run);
+    let path = dir.join("config.toml");
+    let state = read_state(&dir)?;
+    let bytes = read_checked(&dir, "config.toml", &state.files)?;
+    let text = String::from_utf8(bytes).map_err(|e| bad(&path, e.to_string()))?;
     TrainConfig::from_toml(&text).map_err(|e| bad(&path, e.to_string()))
 }
 
@@ -195,20 +298,9 @@ pub fn load_config(run: &Path) -> Result<TrainConfig, Error> {
 pub fn restore(trainer: &mut LearnerCore, run: &Path) -> Result<(), Error> {
     let dir = dir_of(run);
     let state_path = dir.join("state.json");
-    let state: State =
-        serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(io(&state_path))?)
-            .map_err(|e| bad(&state_path, e.to_string()))?;
-    if state.format_version != FORMAT_VERSION {
-        return Err(bad(
-            &state_path,
-            format!(
-                "format {} is not the supported {FORMAT_VERSION}",
-                state.format_version
-            ),
-        ));
-    }
+    let state = read_state(&dir)?;
     let path = dir.join("state.safetensors");
-    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    let bytes = read_checked(&dir, "state.safetensors", &state.files)?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(&path, e.to_string()))?;
     {
         let nets = trainer.agent.nets_mut();
@@ -257,7 +349,7 @@ pub fn restore(trainer: &mut LearnerCore, run: &Path) -> Result<(), Error> {
     trainer.norm.goal.set_sums(&gs, &gq, state.goal_count);
 
     let rpath = dir.join("replay.safetensors");
-    let rbytes = std::fs::read(&rpath).map_err(io(&rpath))?;
+    let rbytes = read_checked(&dir, "replay.safetensors", &state.files)?;
     let rst = SafeTensors::deserialize(&rbytes).map_err(|e| bad(&rpath, e.to_string()))?;
     let get = |name: &str| -> Result<Vec<f32>, Error> {
         let len = rst

@@ -44,6 +44,10 @@ impl std::fmt::Display for Preset {
     }
 }
 
+/// Bounds that catch a typo (an extra zero) rather than a choice.
+const MAX_UPDATES_PER_EPISODE: usize = 100_000;
+const MAX_REPLAY_K: usize = 64;
+
 /// Everything a training run is made of.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -258,9 +262,10 @@ impl TrainConfig {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
+        // The agent's checks name its fields; here they get their section.
         self.agent
             .validate()
-            .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            .map_err(|e| ConfigError::Invalid(format!("agent.{}", e.0)))?;
         let want = self.task.obs_dim() + fetch_env::GOAL_DIM;
         if self.agent.input_dim != want {
             return Err(ConfigError::Invalid(format!(
@@ -274,10 +279,21 @@ impl TrainConfig {
                 fetch_env::ACTION_DIM
             )));
         }
-        if self.episodes_per_epoch == 0 || self.eval_episodes == 0 || self.checkpoint_every == 0 {
-            return Err(ConfigError::Invalid(
-                "episodes_per_epoch, eval_episodes and checkpoint_every must be positive".into(),
-            ));
+        for (name, v) in [
+            ("epochs", self.epochs),
+            ("episodes_per_epoch", self.episodes_per_epoch),
+            ("eval_episodes", self.eval_episodes),
+            ("checkpoint_every", self.checkpoint_every),
+        ] {
+            if v == 0 {
+                return Err(ConfigError::Invalid(format!("{name} must be positive")));
+            }
+        }
+        if self.updates_per_episode > MAX_UPDATES_PER_EPISODE {
+            return Err(ConfigError::Invalid(format!(
+                "updates_per_episode = {} is more than {MAX_UPDATES_PER_EPISODE}",
+                self.updates_per_episode
+            )));
         }
         if self.grpc.enabled && self.grpc.bind.parse::<std::net::SocketAddr>().is_err() {
             return Err(ConfigError::Invalid(format!(
@@ -299,6 +315,23 @@ impl TrainConfig {
             return Err(ConfigError::Invalid(
                 "replay.capacity must hold at least one episode".into(),
             ));
+        }
+        if self.replay.replay_k > MAX_REPLAY_K {
+            return Err(ConfigError::Invalid(format!(
+                "replay.replay_k = {} is more than {MAX_REPLAY_K} (k = 4 relabels 80 % of goals)",
+                self.replay.replay_k
+            )));
+        }
+        for (name, v) in [
+            ("replay.obs_clip", f64::from(self.replay.obs_clip)),
+            ("replay.norm_eps", self.replay.norm_eps),
+            ("replay.norm_clip", f64::from(self.replay.norm_clip)),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(ConfigError::Invalid(format!(
+                    "{name} = {v} must be positive"
+                )));
+            }
         }
         Ok(())
     }

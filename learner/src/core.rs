@@ -63,13 +63,15 @@ impl LearnerCore {
             .map_err(|e| crate::Error::Config(e.to_string()))?;
         let shape = shape_of(&cfg);
         let b = cfg.agent.batch_size;
+        let buffer = ReplayBuffer::new(shape, cfg.replay.capacity);
+        crate::memory::check_replay_fits(buffer.bytes_when_full(), cfg.replay.capacity)?;
         Ok(LearnerCore {
             // The reward rule alone: the learner needs no simulator to relabel.
             reward: GoalReward {
                 distance_threshold: cfg.task.spec().distance_threshold,
                 reward_type: cfg.reward_type,
             },
-            buffer: ReplayBuffer::new(shape, cfg.replay.capacity),
+            buffer,
             norm: Normalizers::new(&shape, &cfg.replay),
             rng: Pcg64::seed_from_u64(cfg.seed ^ 0x5eed_0ffe_7c00),
             counters: Counters::default(),

@@ -5,6 +5,7 @@
 pub mod checkpoint;
 pub mod config;
 mod core;
+mod memory;
 pub mod serve;
 mod trainer;
 
@@ -22,13 +23,21 @@ pub enum Error {
     Config(String),
     #[error(transparent)]
     Env(fetch_env::EnvError),
+    #[error(
+        "replay.capacity = {capacity} transitions needs {needed_gib:.1} GiB when full, but this \
+         machine has {available_gib:.1} GiB available ({limit}): lower replay.capacity"
+    )]
+    ReplayTooLarge {
+        capacity: usize,
+        needed_gib: f64,
+        available_gib: f64,
+        limit: &'static str,
+    },
     #[error("episode refused: {0}")]
     Episode(replay::EpisodeError),
     #[error("checkpoint {path}: {message}")]
     Checkpoint { path: String, message: String },
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    /// The I/O error is part of the message, not a source, so a chain prints it once.
+    #[error("{path}: {error}")]
+    Io { path: String, error: std::io::Error },
 }

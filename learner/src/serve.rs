@@ -6,7 +6,7 @@
 //! once the queue is full, actors wait (they never drop). When no update is owed it waits for
 //! data. So the ratio — and the results — do not depend on how many actors run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -49,6 +49,32 @@ pub struct ServeReport {
     pub refusals: Refusals,
     pub last_success: Option<f64>,
     pub weight_version: u64,
+    /// Checkpoints that could not be written (a full disk): said, counted, training went on.
+    pub checkpoint_failures: u64,
+    /// The epoch of the last checkpoint written, and whether the last attempt failed.
+    pub last_checkpoint_epoch: Option<usize>,
+    pub last_checkpoint_failed: bool,
+}
+
+/// Saves a checkpoint. A failure (a full disk) leaves the previous one intact: it is said and
+/// counted, and training goes on; the next checkpoint tries again.
+fn save_checkpoint(core: &LearnerCore, run_dir: &Path, report: &mut ServeReport) {
+    let epoch = core.counters().epoch;
+    match checkpoint::save(core, run_dir) {
+        Ok(()) => {
+            report.last_checkpoint_epoch = Some(epoch);
+            report.last_checkpoint_failed = false;
+        }
+        Err(e) => {
+            report.checkpoint_failures += 1;
+            report.last_checkpoint_failed = true;
+            let kept = report.last_checkpoint_epoch.map_or(
+                "there is no earlier checkpoint of this session".to_string(),
+                |ep| format!("the checkpoint of epoch {ep} is intact"),
+            );
+            eprintln!("learner: checkpoint at epoch {epoch} failed: {e}; {kept}; training goes on");
+        }
+    }
 }
 
 /// The learner's view of one actor, for drop detection.
@@ -365,7 +391,7 @@ pub fn serve(
                             )?;
                             epoch_tx.publish(&bytes).map_err(ipc_err)?;
                             if epoch.is_multiple_of(cfg.checkpoint_every) || done {
-                                checkpoint::save(&core, &opts.run_dir)?;
+                                save_checkpoint(&core, &opts.run_dir, &mut report);
                             }
                         }
                     }
@@ -454,7 +480,7 @@ pub fn serve(
         )?;
         core.counters_mut().wall_s = wall0 + started.elapsed().as_secs_f64();
         if core.counters().episodes > 0 {
-            checkpoint::save(&core, &opts.run_dir)?;
+            save_checkpoint(&core, &opts.run_dir, &mut report);
         }
     }
     // Farewell: actors waiting on a full queue get through, see the stop record between
@@ -554,9 +580,9 @@ fn start_grpc(
     .map_err(|e| Error::Config(e.to_string()))?;
     let addr = server.local_addr();
     let path = run_dir.join("grpc.addr");
-    std::fs::write(&path, format!("{addr}\n")).map_err(|source| Error::Io {
+    std::fs::write(&path, format!("{addr}\n")).map_err(|error| Error::Io {
         path: path.display().to_string(),
-        source,
+        error,
     })?;
     eprintln!("learner: gRPC status on {addr}");
     Ok(Some((server, control)))

@@ -124,3 +124,71 @@ fn corrupt_checkpoints_are_refused_with_the_path() {
     assert!(checkpoint::restore(other.core_mut(), &dir).is_err());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Every file of a checkpoint, truncated, emptied or with one byte flipped: restoring is refused
+/// with the file's name, and nothing of the checkpoint is rewritten by the attempt.
+#[test]
+fn every_damaged_checkpoint_file_is_refused_by_name_and_left_as_it_is() {
+    let assets = assets();
+    let base = std::env::temp_dir().join(format!("fetchrl-damaged-ckpt-{}", std::process::id()));
+    let good = base.join("good");
+    std::fs::create_dir_all(&good).unwrap();
+    let mut t = Trainer::new(tiny(Algo::Sac, 3), &assets).unwrap();
+    t.run_epoch(|_, _| {}).unwrap();
+    checkpoint::save(t.core(), &good).unwrap();
+    let files = [
+        "state.json",
+        "state.safetensors",
+        "replay.safetensors",
+        "config.toml",
+    ];
+    type Damage = fn(&mut Vec<u8>);
+    let damages: [(&str, Damage); 3] = [
+        ("truncated", |b| b.truncate(b.len() / 2)),
+        ("emptied", |b| b.clear()),
+        ("one byte flipped", |b| {
+            let i = b.len() * 2 / 3;
+            b[i] ^= 0x40;
+        }),
+    ];
+    for file in files {
+        for (what, damage) in &damages {
+            let run = base.join(format!("{file}-{}", what.replace(' ', "-")));
+            let dir = checkpoint::dir_of(&run);
+            std::fs::create_dir_all(&dir).unwrap();
+            for f in files {
+                std::fs::copy(checkpoint::dir_of(&good).join(f), dir.join(f)).unwrap();
+            }
+            let mut bytes = std::fs::read(dir.join(file)).unwrap();
+            damage(&mut bytes);
+            std::fs::write(dir.join(file), &bytes).unwrap();
+            let before: Vec<Vec<u8>> = files
+                .iter()
+                .map(|f| std::fs::read(dir.join(f)).unwrap())
+                .collect();
+            let err = match checkpoint::load_config(&run) {
+                Err(e) => e.to_string(),
+                Ok(cfg) => {
+                    let mut fresh = Trainer::new(cfg, &assets).unwrap();
+                    match checkpoint::restore(fresh.core_mut(), &run) {
+                        Err(e) => e.to_string(),
+                        Ok(()) => panic!("{file} {what}: restored"),
+                    }
+                }
+            };
+            assert!(err.contains(file), "{file} {what}: {err}");
+            let after: Vec<Vec<u8>> = files
+                .iter()
+                .map(|f| std::fs::read(dir.join(f)).unwrap())
+                .collect();
+            assert!(
+                before == after,
+                "{file} {what}: the checkpoint was rewritten"
+            );
+        }
+    }
+    // The undamaged one restores (the check is not refusing everything).
+    let mut fresh = Trainer::new(checkpoint::load_config(&good).unwrap(), &assets).unwrap();
+    checkpoint::restore(fresh.core_mut(), &good).unwrap();
+    std::fs::remove_dir_all(&base).ok();
+}

@@ -114,6 +114,12 @@ impl ReplayBuffer {
     pub fn shape(&self) -> &EpisodeShape {
         &self.shape
     }
+    /// Bytes the buffer holds once every slot is filled (it grows to this as episodes arrive).
+    pub fn bytes_when_full(&self) -> u64 {
+        let (s, t) = (self.shape, self.shape.steps);
+        let per = (t + 1) * s.obs_dim + (t + 1) * s.goal_dim + t * s.goal_dim + t * s.action_dim;
+        self.slots as u64 * per as u64 * std::mem::size_of::<f32>() as u64
+    }
     /// Episodes currently held.
     pub fn episodes(&self) -> usize {
         (self.stored as usize).min(self.slots)
