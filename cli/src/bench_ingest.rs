@@ -265,7 +265,8 @@ fn report(args: &IngestArgs, before: &Phase, after: &Phase, errors: u64) -> Resu
         .collect();
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
     let steps = fetch_env::MAX_EPISODE_STEPS as f64;
-    let ratio = after.acked_per_s / before.acked_per_s.max(1e-9);
+    // How the synthetic gRPC actors fared once a real one was stopped (none: nothing to compare).
+    let ratio = (args.grpc_actors > 0).then(|| after.acked_per_s / before.acked_per_s.max(1e-9));
     if args.json {
         println!(
             "{}",
@@ -284,14 +285,14 @@ fn report(args: &IngestArgs, before: &Phase, after: &Phase, errors: u64) -> Resu
         println!(
             "ingest: {} gRPC + {} iceoryx2 actors, updates {}: {:.0} episodes/s ({:.0} env steps/s) stored; \
              learner RSS ≤ {:.0} MB; GetStatus p50 {p50:.1} ms, p99 {p99:.1} ms; \
-             with one actor SIGSTOPped the others' rate is {:.2}× ({:.0} → {:.0}/s); {errors} reconnects",
+             with one actor SIGSTOPped the others' rate is {} ({:.0} → {:.0}/s); {errors} reconnects",
             args.grpc_actors,
             args.ipc_actors,
             if args.updates == OnOff::On { "on" } else { "off" },
             before.episodes_per_s,
             before.episodes_per_s * steps,
             before.rss_max_mb.max(after.rss_max_mb),
-            ratio,
+            ratio.map_or("n/a".into(), |r| format!("{r:.2}×")),
             before.acked_per_s,
             after.acked_per_s,
         );
