@@ -421,13 +421,34 @@ fn malformed_and_oversized_remote_episodes_are_refused_without_a_crash() {
 #[test]
 fn bench_ingest_reports_its_figures() {
     let out = std::process::Command::new(fetchrl_bin())
-        .args(["bench", "ingest", "--grpc-actors", "2", "--ipc-actors", "1", "--updates", "off", "--seconds", "2", "--json"])
+        .args([
+            "bench",
+            "ingest",
+            "--grpc-actors",
+            "2",
+            "--ipc-actors",
+            "1",
+            "--updates",
+            "off",
+            "--seconds",
+            "2",
+            "--json",
+        ])
         .output()
         .expect("bench ingest");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert!(v["episodes_per_s"].as_f64().is_some_and(|e| e > 0.0), "{v}");
     assert!(v["rss_max_mb"].as_f64().is_some_and(|m| m > 1.0), "{v}");
-    assert!(v["status_p99_ms"].as_f64().is_some_and(|p| p >= v["status_p50_ms"].as_f64().unwrap_or(f64::NAN)), "{v}");
+    assert!(
+        v["status_p99_ms"]
+            .as_f64()
+            .is_some_and(|p| p >= v["status_p50_ms"].as_f64().unwrap_or(f64::NAN)),
+        "{v}"
+    );
     assert!(v["stall_ratio"].as_f64().is_some(), "{v}");
 }

@@ -18,5 +18,5 @@ pub mod pb {
 
 pub use client::{Client, ClientError};
 pub use link::GrpcLink;
-pub use remote::RemoteEpisode;
+pub use remote::{RemoteEpisode, RemoteQueue};
 pub use server::{Control, RemoteOptions, ServerError, StatusServer, TlsFiles};

@@ -126,3 +126,6 @@ impl Transport for TransportService {
         )))
     }
 }
+
+/// The learner's end of the remote actors' episodes (bounded: a full queue holds them back).
+pub type RemoteQueue = mpsc::Receiver<RemoteEpisode>;

@@ -1,0 +1,397 @@
+//! The learner process's state between steps: the core (networks, replay), its episode sources,
+//! what it publishes, and the counts it reports. `serve` drives it; each method is one thing the
+//! learner does (update, ingest, end an epoch, broadcast, tell its status, obey a control call).
+
+use std::time::{Duration, Instant};
+
+use replay::EpisodeShape;
+use transport::wire::{EpisodeRecord, EpochStats, RunState, WeightsRecord};
+use transport::Ipc;
+
+use super::actors::{list_actor_episodes, track_actor, ActorSeen};
+use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
+use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
+use super::{save_checkpoint, start_grpc, weights_record, ServeOptions, ServeReport};
+use crate::core::{EpochLosses, LearnerCore};
+use crate::{checkpoint, Error, TrainConfig};
+
+fn transport_err(e: transport::TransportError) -> Error {
+    Error::Config(format!("transport: {e}"))
+}
+
+type Grpc = (grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>);
+
+pub(crate) struct LearnerState<'o> {
+    pub core: LearnerCore,
+    pub cfg: TrainConfig,
+    opts: &'o ServeOptions,
+    shape: EpisodeShape,
+    run_id: u64,
+    /// Shared memory first, then remote actors.
+    sources: Vec<Box<dyn EpisodeSource>>,
+    weights_tx: transport::ipc::Latest,
+    epoch_tx: transport::ipc::Latest,
+    evals_rx: transport::ipc::Receiver,
+    status_tx: transport::ipc::Latest,
+    grpc: Option<Grpc>,
+    pub report: ServeReport,
+    pub version: u64,
+    /// A stop was asked for over gRPC.
+    pub stopping: bool,
+    actors: Vec<ActorSeen>,
+    rates: Rates,
+    last_losses: EpochLosses,
+    last_epoch_stats: EpochStats,
+    last_status: Instant,
+    started: Instant,
+    /// Training wall time of earlier sessions (a resumed run).
+    wall0: f64,
+    record: WeightsRecord,
+    bytes: Vec<u8>,
+    incoming: EpisodeRecord,
+    /// Last, so it outlives the ports made from it.
+    _ipc: Ipc,
+}
+
+impl<'o> LearnerState<'o> {
+    pub fn open(core: LearnerCore, opts: &'o ServeOptions) -> Result<Self, Error> {
+        let ipc = Ipc::open("learner", opts.ipc).map_err(transport_err)?;
+        let inbox = transport::ipc::Inbox::new(ipc.episode_receiver().map_err(transport_err)?);
+        // The shared-memory ports before the gRPC server: once its address is written, a
+        // status call may come, and it gets the status filled below.
+        let weights_tx = ipc.weights_publisher().map_err(transport_err)?;
+        let epoch_tx = ipc.epoch_weights_publisher().map_err(transport_err)?;
+        let evals_rx = ipc.eval_receiver().map_err(transport_err)?;
+        let status_tx = ipc.status_publisher().map_err(transport_err)?;
+        let cfg = core.config().clone();
+        let shape = *core.shape();
+        let run_id = opts.ipc.run_id;
+        let mut grpc = start_grpc(&cfg, &opts.run_dir, &shape)?;
+        let mut sources: Vec<Box<dyn EpisodeSource>> = vec![Box::new(IpcSource(inbox))];
+        if let Some((server, _)) = grpc.as_mut() {
+            server.set_run_config(cfg.to_toml(), run_id);
+            if let Some(q) = server.take_remote() {
+                sources.push(Box::new(RemoteSource(q)));
+            }
+        }
+        let mut state = LearnerState {
+            weights_tx,
+            epoch_tx,
+            evals_rx,
+            status_tx,
+            _ipc: ipc,
+            rates: Rates::new(&core),
+            wall0: core.counters().wall_s,
+            core,
+            cfg,
+            opts,
+            shape,
+            run_id,
+            sources,
+            grpc,
+            report: ServeReport::default(),
+            version: 1,
+            stopping: false,
+            actors: Vec::new(),
+            last_losses: EpochLosses::default(),
+            last_epoch_stats: EpochStats {
+                alpha: f64::NAN,
+                ..Default::default()
+            },
+            last_status: Instant::now(),
+            started: Instant::now(),
+            record: WeightsRecord::default(),
+            bytes: Vec::new(),
+            incoming: EpisodeRecord::default(),
+        };
+        state.tell_status(RunState::Training);
+        Ok(state)
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.wall0 + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Sends the current weights (version `self.version`) to every actor, local and remote.
+    pub fn publish(&mut self, epoch: u32, stop: bool) -> Result<(), Error> {
+        let stats = self.last_epoch_stats;
+        weights_record(
+            &self.core,
+            self.run_id,
+            self.version,
+            epoch,
+            stop,
+            stats,
+            &mut self.record,
+        );
+        self.record.encode(&mut self.bytes);
+        if let Some((server, _)) = &self.grpc {
+            server.publish_weights(self.version, &self.bytes);
+        }
+        self.weights_tx.publish(&self.bytes).map_err(transport_err)
+    }
+
+    /// A new version of the weights, published.
+    pub fn broadcast(&mut self, stop: bool) -> Result<(), Error> {
+        self.version += 1;
+        self.publish(self.core.counters().epoch as u32, stop)
+    }
+
+    /// One owed update, and a broadcast every `broadcast_every` updates.
+    pub fn update(&mut self) -> Result<(), Error> {
+        self.core.update();
+        if self
+            .core
+            .agent()
+            .updates()
+            .is_multiple_of(self.opts.broadcast_every.max(1))
+        {
+            self.broadcast(false)?;
+        }
+        Ok(())
+    }
+
+    /// The next queued episode of any source, if there is one.
+    pub fn take_episode(&mut self) -> Result<Option<Arrival>, Error> {
+        for s in &mut self.sources {
+            if let Some(a) = s.take(&mut self.incoming, self.cfg.task, &self.shape)? {
+                return Ok(Some(a));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Stores (or refuses, or recognises as a duplicate) one arrival and answers its sender;
+    /// returns true when it ended the run's last epoch.
+    pub fn ingest(&mut self, arrival: Arrival) -> Result<bool, Error> {
+        let outcome = match &arrival.decoded {
+            Err(reason) => Ingested::Refused(reason.clone()),
+            Ok(()) => {
+                let fresh = track_actor(
+                    &mut self.actors,
+                    self.incoming.actor_id,
+                    arrival.incarnation,
+                    arrival.transport,
+                    &arrival.host,
+                    self.incoming.sequence,
+                    &mut self.report.refusals,
+                );
+                if !fresh {
+                    Ingested::Duplicate
+                } else {
+                    match self.core.ingest(&self.incoming.episode) {
+                        Ok(()) => Ingested::Stored,
+                        Err(e) => Ingested::Refused(e.to_string()),
+                    }
+                }
+            }
+        };
+        arrival.settle(&outcome);
+        match outcome {
+            Ingested::Duplicate => Ok(false),
+            Ingested::Refused(reason) => {
+                self.refused(&arrival, &reason);
+                Ok(false)
+            }
+            Ingested::Stored => {
+                let episodes = self.core.counters().episodes;
+                if episodes.is_multiple_of(self.cfg.episodes_per_epoch as u64) {
+                    self.end_epoch()
+                } else {
+                    Ok(false)
+                }
+            }
+        }
+    }
+
+    fn refused(&mut self, arrival: &Arrival, reason: &str) {
+        self.report.refusals.rejected += 1;
+        if let Some(id) = arrival.remote_actor {
+            if let Some(a) = self
+                .actors
+                .iter_mut()
+                .find(|a| a.id == id && a.transport == "grpc")
+            {
+                a.rejected += 1;
+            }
+        }
+        eprintln!(
+            "learner: refused an episode from actor {} ({}): {reason}",
+            self.incoming.actor_id, arrival.transport
+        );
+    }
+
+    /// The epoch's last episode is in: its owed updates done first (so each epoch's weights
+    /// have exactly its updates), then the epoch-end weights to actors and the evaluator and,
+    /// when due, a checkpoint. True when this was the run's last epoch.
+    fn end_epoch(&mut self) -> Result<bool, Error> {
+        while self.core.updates_owed() > 0 {
+            self.core.update();
+        }
+        let losses = self.core.take_epoch_losses();
+        self.last_losses = losses;
+        let epoch = self.core.counters().epoch + 1;
+        let wall_s = self.wall_s();
+        let c = self.core.counters_mut();
+        c.epoch = epoch;
+        c.wall_s = wall_s;
+        let c = self.core.counters();
+        self.last_epoch_stats = EpochStats {
+            env_steps: c.env_steps,
+            episodes: c.episodes,
+            wall_s: c.wall_s,
+            critic_loss: losses.critic_loss,
+            actor_loss: losses.actor_loss,
+            q_mean: losses.q_mean,
+            alpha: losses.alpha.unwrap_or(f64::NAN),
+        };
+        let done = epoch >= self.cfg.epochs;
+        list_actor_episodes(&self.actors, &mut self.record.actor_episodes);
+        self.version += 1;
+        self.publish(epoch as u32, done)?;
+        self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
+        if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
+            save_checkpoint(&self.core, &self.opts.run_dir, &mut self.report);
+        }
+        Ok(done)
+    }
+
+    /// Every 200 ms: new subscribers connected, the evaluator's verdicts taken, the status
+    /// published, control calls obeyed.
+    pub fn tick(&mut self) -> Result<(), Error> {
+        if self.last_status.elapsed() <= Duration::from_millis(200) {
+            return Ok(());
+        }
+        self.last_status = Instant::now();
+        self.weights_tx
+            .update_connections()
+            .map_err(transport_err)?;
+        self.epoch_tx.update_connections().map_err(transport_err)?;
+        self.status_tx.update_connections().map_err(transport_err)?;
+        drain_evals(&self.evals_rx, self.run_id, &mut self.report);
+        self.tell_status(RunState::Training);
+        self.obey_control();
+        Ok(())
+    }
+
+    /// The status on shared memory and over gRPC.
+    pub fn tell_status(&mut self, state: RunState) {
+        publish_status(
+            &self.status_tx,
+            &self.core,
+            self.run_id,
+            state,
+            &self.report,
+            self.version,
+            self.wall_s(),
+        );
+        let Some((server, _)) = &self.grpc else {
+            return;
+        };
+        let (ups, sps, pb_state) = match state {
+            RunState::Done => (0.0, 0.0, grpc::pb::RunState::Done),
+            _ => {
+                let (u, s) = self.rates.sample(&self.core);
+                (u, s, grpc::pb::RunState::Training)
+            }
+        };
+        let view = GrpcView {
+            core: &self.core,
+            report: &self.report,
+            actors: &self.actors,
+            losses: &self.last_losses,
+            version: self.version,
+            run_id: self.run_id,
+        };
+        let started = self.started;
+        server.update(|s| fill_status(s, &view, pb_state, ups, sps, started));
+    }
+
+    fn obey_control(&mut self) {
+        let Some((server, control)) = &self.grpc else {
+            return;
+        };
+        while let Ok(c) = control.try_recv() {
+            match c {
+                grpc::Control::Save(reply) => {
+                    let r = checkpoint::save(&self.core, &self.opts.run_dir)
+                        .map(|()| grpc::pb::SaveCheckpointReply {
+                            path: checkpoint::dir_of(&self.opts.run_dir).display().to_string(),
+                            epoch: self.core.counters().epoch as u32,
+                            updates: self.core.agent().updates(),
+                        })
+                        .map_err(|e| e.to_string());
+                    let _ = reply.send(r);
+                }
+                grpc::Control::Stop => {
+                    eprintln!("learner: stop requested over gRPC");
+                    self.stopping = true;
+                    server.update(|s| s.state = grpc::pb::RunState::Stopping as i32);
+                }
+            }
+        }
+    }
+
+    /// Waits (up to `limit`, or until shutdown) for the evaluator's verdict on the last epoch,
+    /// dropping episodes that still arrive; returns how many were dropped.
+    pub fn await_final_eval(
+        &mut self,
+        limit: Duration,
+        shutdown: &std::sync::atomic::AtomicBool,
+    ) -> u64 {
+        let final_epoch = self.core.counters().epoch;
+        let deadline = Instant::now() + limit;
+        let mut dropped = 0;
+        while Instant::now() < deadline && !shutdown.load(std::sync::atomic::Ordering::Relaxed) {
+            drain_evals(&self.evals_rx, self.run_id, &mut self.report);
+            if self.report.epochs >= final_epoch {
+                break;
+            }
+            let _ = self.epoch_tx.update_connections();
+            dropped += self.discard_episodes();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        dropped
+    }
+
+    /// Interrupted before the last epoch: tell actors and the evaluator to stop, keep what was
+    /// learned.
+    pub fn stop_early(&mut self) -> Result<(), Error> {
+        self.broadcast(true)?;
+        self.core.counters_mut().wall_s = self.wall_s();
+        if self.core.counters().episodes > 0 {
+            save_checkpoint(&self.core, &self.opts.run_dir, &mut self.report);
+        }
+        Ok(())
+    }
+
+    /// Actors waiting on a full queue get through, see the stop record between episodes and
+    /// exit; without this they would wait for a learner that is gone. Returns episodes dropped.
+    pub fn farewell(&mut self) -> u64 {
+        let until = Instant::now() + Duration::from_millis(1500);
+        let mut dropped = 0;
+        while Instant::now() < until {
+            let _ = self.weights_tx.update_connections();
+            dropped += self.discard_episodes();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        dropped
+    }
+
+    fn discard_episodes(&mut self) -> u64 {
+        self.sources.iter_mut().map(|s| s.discard()).sum()
+    }
+
+    /// The final report and status.
+    pub fn finish(mut self) -> ServeReport {
+        self.report.episodes = self.core.counters().episodes;
+        self.report.updates = self.core.agent().updates();
+        self.report.weight_version = self.version;
+        self.tell_status(RunState::Done);
+        if self.grpc.is_some() {
+            // Let watchers see the final state before the server goes away.
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        self.report
+    }
+}
