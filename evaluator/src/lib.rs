@@ -172,7 +172,7 @@ pub fn run(
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {
-            return Ok(evaluated);
+            return log.retry().map(|()| evaluated).map_err(io);
         }
         // Every queued epoch-end record, oldest first.
         let mut pending = false;
@@ -240,7 +240,7 @@ pub fn run(
             }
             evaluated = epoch;
             if record.stop {
-                return Ok(evaluated);
+                return log.retry().map(|()| evaluated).map_err(io);
             }
             continue;
         }
@@ -251,7 +251,7 @@ pub fn run(
                 latest.decode_into(b).is_ok() && latest.stop && latest.epoch as usize <= evaluated
         })?;
         if stop {
-            return Ok(evaluated);
+            return log.retry().map(|()| evaluated).map_err(io);
         }
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -93,6 +93,11 @@ impl RunLog {
         self.pending.len()
     }
 
+    /// Tries once more to write the lines a full disk held back (before a process exits).
+    pub fn retry(&mut self) -> std::io::Result<()> {
+        self.flush_pending()
+    }
+
     fn flush_pending(&mut self) -> std::io::Result<()> {
         while let Some(line) = self.pending.first() {
             if let Err(e) = self
