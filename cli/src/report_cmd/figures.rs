@@ -23,7 +23,9 @@ fn colour(algo: Algo) -> RGBColor {
 }
 
 /// Per epoch: (epoch, median, min, max) over seeds of the smoothed success.
-fn band(groups: &Groups, preset: Preset, task: Task, algo: Algo) -> Vec<(f64, f64, f64, f64)> {
+type Band = Vec<(f64, f64, f64, f64)>;
+
+fn band(groups: &Groups, preset: Preset, task: Task, algo: Algo) -> Band {
     let Some(runs) = groups.get(&(preset, task, algo)) else {
         return Vec::new();
     };
@@ -71,7 +73,7 @@ fn success_panel<'a, DB: DrawingBackend + 'a>(
 where
     DB::ErrorType: 'static,
 {
-    let bands: Vec<(Algo, Vec<(f64, f64, f64, f64)>)> = ALGOS
+    let bands: Vec<(Algo, Band)> = ALGOS
         .iter()
         .map(|&a| (a, band(groups, preset, task, a)))
         .collect();
