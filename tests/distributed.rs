@@ -288,17 +288,15 @@ fn a_second_local_run_takes_a_free_grpc_port_when_the_default_is_taken() {
         .wait_for(Duration::from_secs(120))
         .expect("train finishes");
     assert!(status.success(), "{}", train.output());
-    assert!(
-        train
-            .output()
-            .contains("gRPC port 127.0.0.1:50051 is in use"),
-        "{}",
-        train.output()
-    );
+    // The learner decides when it binds (a check in the launcher would race with another run).
+    let log = std::fs::read_to_string(dir.join("logs/learner.log")).unwrap();
+    assert!(log.contains("gRPC port 127.0.0.1:50051 is in use"), "{log}");
     let addr = std::fs::read_to_string(dir.join("grpc.addr")).unwrap();
     let port: u16 = addr.trim().rsplit(':').next().unwrap().parse().unwrap();
     assert_ne!(port, 50051, "{addr}");
-    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
-    assert!(config.contains("bind = \"127.0.0.1:0\""), "{config}");
+    assert!(
+        log.contains(&format!("gRPC status on {}", addr.trim())),
+        "{log}"
+    );
     assert_eq!(metrics(&dir).len(), 1);
 }

@@ -67,26 +67,13 @@ fn terminate(roles: &mut [Role]) {
     }
 }
 
-/// Several local runs at once (seeds side by side) must not collide on the default gRPC port: when
-/// it is taken and the run asked for nothing else, the learner takes a free port instead (recorded
-/// in config.toml; `fetchrl status --run-dir DIR` finds it in DIR/grpc.addr). An explicitly
+/// Several local runs at once (seeds side by side, a sweep's cells) must not collide on the
+/// default gRPC port: when the run asked for nothing else, the learner takes a free port if the
+/// default is taken (`fetchrl status --run-dir DIR` finds it in DIR/grpc.addr). The learner decides
+/// at bind time, as a check here would race with another run binding between. An explicitly
 /// configured address is left alone, so a clash there still fails loudly.
-fn free_grpc_port(mut cfg: TrainConfig, run: &Path) -> Result<TrainConfig> {
-    let default = learner::GrpcConfig::default().bind;
-    if cfg.grpc.enabled
-        && cfg.grpc.bind == default
-        && std::net::TcpListener::bind(&cfg.grpc.bind).is_err()
-    {
-        cfg.grpc.bind = "127.0.0.1:0".into();
-        std::fs::write(run.join("config.toml"), cfg.to_toml())
-            .with_context(|| format!("writing {}", run.join("config.toml").display()))?;
-        eprintln!(
-            "gRPC port {default} is in use (another run?): this run's status goes to a free port; \
-             `fetchrl status --run-dir {}` finds it",
-            run.display()
-        );
-    }
-    Ok(cfg)
+fn grpc_fallback(cfg: &TrainConfig) -> bool {
+    cfg.grpc.enabled && cfg.grpc.bind == learner::GrpcConfig::default().bind
 }
 
 fn tail(path: &Path, lines: usize) -> String {
@@ -123,7 +110,6 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         "--actors {actors} exceeds transport.max_actors = {} (raise it with --set transport.max_actors=N)",
         cfg.transport.max_actors
     );
-    let cfg = free_grpc_port(cfg, &run)?;
     let shutdown = shutdown_flag()?;
     let run_id = {
         let t = std::time::SystemTime::now()
@@ -149,6 +135,9 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     let mut learner_args = base("learner");
     if resume {
         learner_args.push("--resume".into());
+    }
+    if grpc_fallback(&cfg) {
+        learner_args.push("--grpc-fallback".into());
     }
     roles.push(spawn("learner", &learner_args, &logs)?);
     roles.push(spawn("evaluator", &base("evaluator"), &logs)?);

@@ -63,6 +63,10 @@ pub struct LearnerArgs {
     /// write it into the run directory, as `fetchrl train` does for the processes it launches.
     #[arg(long, env = "FETCHRL_INIT")]
     pub init: bool,
+    /// When grpc.bind is taken, serve on a free port instead (what `fetchrl train` asks for runs
+    /// side by side; the address goes to grpc.addr).
+    #[arg(long, hide = true)]
+    pub grpc_fallback: bool,
     #[command(flatten)]
     pub spec: crate::train_cmd::RunSpec,
 }
@@ -154,6 +158,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
             cfg.transport.broadcast_every
         },
         final_eval_timeout: Duration::from_secs(120),
+        grpc_fallback: args.grpc_fallback,
     };
     eprintln!(
         "learner: run {run_id:016x}, {} with {}, {} epochs",

@@ -34,6 +34,10 @@ pub struct ServeOptions {
     pub broadcast_every: u64,
     /// How long to wait for the evaluator's verdict on the last epoch before exiting.
     pub final_eval_timeout: Duration,
+    /// When the configured gRPC address is taken, serve on a free port of the same host instead
+    /// (written to `grpc.addr`): for local runs side by side, which would otherwise race for the
+    /// default port. Off for a learner that remote actors find at a fixed address.
+    pub grpc_fallback: bool,
 }
 
 /// Counts of refused input, by reason class.
@@ -226,9 +230,10 @@ pub fn serve(
 /// Starts the gRPC server when configured; writes the bound address to `run_dir/grpc.addr`.
 pub(crate) fn start_grpc(
     cfg: &TrainConfig,
-    run_dir: &std::path::Path,
+    opts: &ServeOptions,
     shape: &replay::EpisodeShape,
 ) -> Result<Option<(grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>)>, Error> {
+    let run_dir = &opts.run_dir;
     if !cfg.grpc.enabled {
         return Ok(None);
     }
@@ -244,16 +249,27 @@ pub(crate) fn start_grpc(
         }),
         _ => None,
     };
-    let (server, control) = grpc::StatusServer::start(
-        bind,
-        token,
-        grpc::RemoteOptions {
-            queue: cfg.transport.episode_queue,
-            max_record: transport::wire::episode_len(shape),
-        },
-        tls,
-    )
-    .map_err(|e| Error::Config(e.to_string()))?;
+    let remote = grpc::RemoteOptions {
+        queue: cfg.transport.episode_queue,
+        max_record: transport::wire::episode_len(shape),
+    };
+    let started = match grpc::StatusServer::start(bind, token.clone(), remote, tls.clone()) {
+        Err(grpc::ServerError::Bind { source, .. })
+            if opts.grpc_fallback
+                && bind.port() != 0
+                && source.kind() == std::io::ErrorKind::AddrInUse =>
+        {
+            eprintln!(
+                "learner: gRPC port {bind} is in use (another run?): serving on a free port; \
+                 `fetchrl status --run-dir {}` finds it",
+                run_dir.display()
+            );
+            let free = std::net::SocketAddr::new(bind.ip(), 0);
+            grpc::StatusServer::start(free, token, remote, tls)
+        }
+        other => other,
+    };
+    let (server, control) = started.map_err(|e| Error::Config(e.to_string()))?;
     let addr = server.local_addr();
     let path = run_dir.join("grpc.addr");
     std::fs::write(&path, format!("{addr}\n")).map_err(|error| Error::Io {

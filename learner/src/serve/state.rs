@@ -66,7 +66,7 @@ impl<'o> LearnerState<'o> {
         let cfg = core.config().clone();
         let shape = *core.shape();
         let run_id = opts.ipc.run_id;
-        let mut grpc = start_grpc(&cfg, &opts.run_dir, &shape)?;
+        let mut grpc = start_grpc(&cfg, opts, &shape)?;
         let mut sources: Vec<Box<dyn EpisodeSource>> = vec![Box::new(IpcSource(inbox))];
         if let Some((server, _)) = grpc.as_mut() {
             server.set_run_config(cfg.to_toml(), run_id);
