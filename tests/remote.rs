@@ -110,6 +110,7 @@ fn a_grpc_actor_survives_a_learner_crash_and_restart() {
         s["epoch"].as_u64().unwrap_or(0) >= 2
     });
     assert_eq!(s["actors"][0]["transport"], "grpc", "{s}");
+    let before_crash = s["weight_version"].as_u64().unwrap();
     // The learner crashes (no goodbye to the actor), then comes back from its checkpoint.
     l1.signal(libc::SIGKILL);
     drop(l1);
@@ -156,6 +157,10 @@ fn a_grpc_actor_survives_a_learner_crash_and_restart() {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
     assert!(attempts >= 2, "the actor must have reconnected: {log}");
+    // The restarted learner's weights are newer than any the actor held, so it took them.
+    let (version, older) = fetchrl_tests::weights_at_exit(&log).expect("actor exit line");
+    assert_eq!(older, 0, "weight versions went backwards: {log}");
+    assert!(version > before_crash, "{version} ≤ {before_crash}: {log}");
 }
 
 /// A network namespace with a veth pair to this host, removed on drop.

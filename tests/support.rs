@@ -175,3 +175,21 @@ pub fn episodes_sent(log: &str) -> u64 {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0)
 }
+
+/// (version held, weights ignored as older than held) from an actor's exit line
+/// (`... weight updates to version V (R refused, K older than held) ...`).
+pub fn weights_at_exit(log: &str) -> Option<(u64, u64)> {
+    let line = log
+        .lines()
+        .find(|l| l.contains(" weight updates to version "))?;
+    let rest = line.split(" weight updates to version ").nth(1)?;
+    let version = rest.split_whitespace().next()?.parse().ok()?;
+    let older = rest
+        .split(" refused, ")
+        .nth(1)?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some((version, older))
+}

@@ -49,6 +49,11 @@ pub struct ActorReport {
     pub throttled_ms: u64,
     /// Weights records that failed to decode: refused and skipped, the previous weights kept.
     pub refused_weights: u64,
+    /// Weights older than those held (a learner restarted and counting from below): ignored. Zero
+    /// while weight versions only go up, as the learner promises.
+    pub older_weights: u64,
+    /// The version of the weights held at exit.
+    pub weight_version: u64,
     /// True when the learner said the run is over (as opposed to a termination signal).
     pub run_finished: bool,
 }
@@ -92,6 +97,7 @@ pub fn run(
     apply(&record, &mut policy, &mut norm).map_err(ActorError::Weights)?;
     let mut version = record.version;
     report.weight_updates = 1;
+    report.weight_version = version;
     if record.stop {
         report.run_finished = true;
         return Ok(report);
@@ -148,7 +154,12 @@ pub fn run(
                         Err(e) => bad = Some(e),
                     }
                 }
-                Ok(()) => stop = record.stop,
+                Ok(()) => {
+                    stop = record.stop;
+                    if record.version < version {
+                        report.older_weights += 1;
+                    }
+                }
                 // A corrupt record is skipped: the next broadcast replaces it.
                 Err(e) => refuse(&mut report, &e),
             })?;
@@ -162,6 +173,7 @@ pub fn run(
         }
     }
     report.throttled_ms = link.throttled_ms();
+    report.weight_version = version;
     Ok(report)
 }
 

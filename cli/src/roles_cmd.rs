@@ -279,10 +279,12 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         eprintln!("actor {actor_id}: {} link: {extra}", link.name());
     }
     eprintln!(
-        "actor {actor_id}: {} episodes, {} weight updates ({} refused), waited {} ms on a full learner queue{}",
+        "actor {actor_id}: {} episodes, {} weight updates to version {} ({} refused, {} older than held), waited {} ms on a full learner queue{}",
         report.episodes,
         report.weight_updates,
+        report.weight_version,
         report.refused_weights,
+        report.older_weights,
         report.throttled_ms,
         if report.run_finished {
             "; run finished"

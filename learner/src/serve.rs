@@ -19,6 +19,7 @@ mod actors;
 mod source;
 mod state;
 mod status;
+mod versions;
 
 use state::LearnerState;
 

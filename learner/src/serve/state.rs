@@ -11,6 +11,7 @@ use transport::Ipc;
 use super::actors::{list_actor_episodes, track_actor, ActorSeen};
 use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
 use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
+use super::versions::VersionLease;
 use super::{save_checkpoint, start_grpc, weights_record, ServeOptions, ServeReport};
 use crate::core::{EpochLosses, LearnerCore};
 use crate::{checkpoint, Error, TrainConfig};
@@ -35,7 +36,8 @@ pub(crate) struct LearnerState<'o> {
     status_tx: transport::ipc::Latest,
     grpc: Option<Grpc>,
     pub report: ServeReport,
-    pub version: u64,
+    /// The weights' version: only goes up, across restarts too.
+    versions: VersionLease,
     /// A stop was asked for over gRPC.
     pub stopping: bool,
     actors: Vec<ActorSeen>,
@@ -90,7 +92,7 @@ impl<'o> LearnerState<'o> {
             sources,
             grpc,
             report: ServeReport::default(),
-            version: 1,
+            versions: VersionLease::open(&opts.run_dir)?,
             stopping: false,
             actors: Vec::new(),
             last_losses: EpochLosses::default(),
@@ -112,13 +114,13 @@ impl<'o> LearnerState<'o> {
         self.wall0 + self.started.elapsed().as_secs_f64()
     }
 
-    /// Sends the current weights (version `self.version`) to every actor, local and remote.
+    /// Sends the current weights (version `self.versions.current()`) to every actor, local and remote.
     pub fn publish(&mut self, epoch: u32, stop: bool) -> Result<(), Error> {
         let stats = self.last_epoch_stats;
         weights_record(
             &self.core,
             self.run_id,
-            self.version,
+            self.versions.current(),
             epoch,
             stop,
             stats,
@@ -126,14 +128,14 @@ impl<'o> LearnerState<'o> {
         );
         self.record.encode(&mut self.bytes);
         if let Some((server, _)) = &self.grpc {
-            server.publish_weights(self.version, &self.bytes);
+            server.publish_weights(self.versions.current(), &self.bytes);
         }
         self.weights_tx.publish(&self.bytes).map_err(transport_err)
     }
 
     /// A new version of the weights, published.
     pub fn broadcast(&mut self, stop: bool) -> Result<(), Error> {
-        self.version += 1;
+        self.versions.advance();
         self.publish(self.core.counters().epoch as u32, stop)
     }
 
@@ -247,7 +249,7 @@ impl<'o> LearnerState<'o> {
         };
         let done = epoch >= self.cfg.epochs;
         list_actor_episodes(&self.actors, &mut self.record.actor_episodes);
-        self.version += 1;
+        self.versions.advance();
         self.publish(epoch as u32, done)?;
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
@@ -282,7 +284,7 @@ impl<'o> LearnerState<'o> {
             self.run_id,
             state,
             &self.report,
-            self.version,
+            self.versions.current(),
             self.wall_s(),
         );
         let Some((server, _)) = &self.grpc else {
@@ -300,7 +302,7 @@ impl<'o> LearnerState<'o> {
             report: &self.report,
             actors: &self.actors,
             losses: &self.last_losses,
-            version: self.version,
+            version: self.versions.current(),
             run_id: self.run_id,
         };
         let started = self.started;
@@ -386,7 +388,7 @@ impl<'o> LearnerState<'o> {
     pub fn finish(mut self) -> ServeReport {
         self.report.episodes = self.core.counters().episodes;
         self.report.updates = self.core.agent().updates();
-        self.report.weight_version = self.version;
+        self.report.weight_version = self.versions.current();
         self.tell_status(RunState::Done);
         if self.grpc.is_some() {
             // Let watchers see the final state before the server goes away.
