@@ -127,6 +127,17 @@ fn a_grpc_actor_survives_a_learner_crash_and_restart() {
         "no sequence gaps: nothing lost across the restart"
     );
     assert_eq!(s["actors"][0]["transport"], "grpc");
+    // The learner's books survive the restart: its count of stored episodes (restored from the
+    // checkpoint) is the sum over actors (restored with it), and every sequence number the actor
+    // used is stored or counted as lost when the learner died.
+    let a = &s["actors"][0];
+    let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    assert_eq!(n(&s["episodes"]), n(&a["episodes"]), "{s}");
+    assert_eq!(
+        n(&a["sequences"]),
+        n(&a["episodes"]) + n(&a["lost_in_restart"]) + n(&a["dropped"]),
+        "{s}"
+    );
     // Graceful stop: the actor hears it over the weights stream and exits.
     let out = Command::new(fetchrl_bin())
         .args(["status", "--addr", &addr, "--stop"])

@@ -159,6 +159,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         },
         final_eval_timeout: Duration::from_secs(120),
         grpc_fallback: args.grpc_fallback,
+        resumed: resume,
     };
     eprintln!(
         "learner: run {run_id:016x}, {} with {}, {} epochs",

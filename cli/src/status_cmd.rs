@@ -140,6 +140,8 @@ pub fn to_json(s: &pb::Status) -> serde_json::Value {
             "id": a.id, "host": a.host, "transport": a.transport, "episodes": a.episodes,
             "last_seen_s": a.last_seen_s, "rejected": a.rejected, "dropped": a.dropped,
             "duplicates": a.duplicates,
+            "lost_in_restart": a.lost_in_restart,
+            "sequences": a.sequences,
         })).collect::<Vec<_>>(),
         "rejected": s.rejected,
         "dropped": s.dropped,

@@ -38,6 +38,28 @@ struct State {
     /// corrupted file is refused by name (absent in checkpoints written before it was added).
     #[serde(default)]
     files: BTreeMap<String, u32>,
+    /// What the learner had stored from each actor (absent in older checkpoints): a restarted
+    /// learner knows a resend of a checkpointed episode as a duplicate, and counts what was
+    /// stored after the checkpoint (and lost with the process) as lost in the restart.
+    #[serde(default)]
+    actors: Vec<ActorMark>,
+}
+
+/// One actor's place in its episode sequence, as of a checkpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ActorMark {
+    pub id: u32,
+    /// "iceoryx2" or "grpc".
+    pub transport: String,
+    pub incarnation: u64,
+    pub next_sequence: u64,
+    /// Sequence numbers of earlier processes of this actor (restarted ones).
+    pub earlier_sequences: u64,
+    pub episodes: u64,
+    pub rejected: u64,
+    pub dropped: u64,
+    pub duplicates: u64,
+    pub lost_in_restart: u64,
 }
 
 /// The checkpoint's files besides state.json, in the order they are written.
@@ -71,6 +93,15 @@ fn adam_tensors(name: &str, opt: &Adam) -> [Tensor; 2] {
 
 /// Writes the trainer's full state under `run/checkpoint`.
 pub fn save(trainer: &LearnerCore, run: &Path) -> Result<(), Error> {
+    save_with_actors(trainer, run, &[])
+}
+
+/// As `save`, with where each actor's episode sequence stood (a learner serving actors).
+pub fn save_with_actors(
+    trainer: &LearnerCore,
+    run: &Path,
+    actors: &[ActorMark],
+) -> Result<(), Error> {
     let nets = trainer.agent.nets();
     let mut t: Vec<Tensor> = mlp_tensors(&nets.actor, nets.actor.params(), "actor.");
     if let Some(at) = &nets.actor_target {
@@ -158,6 +189,7 @@ pub fn save(trainer: &LearnerCore, run: &Path) -> Result<(), Error> {
             .zip(&contents)
             .map(|(name, bytes)| (name.to_string(), crc32c::crc32c(bytes)))
             .collect(),
+        actors: actors.to_vec(),
     };
     let json = serde_json::to_string_pretty(&state).map_err(|e| bad(&tmp, e.to_string()))?;
     let written = write_dir(&tmp, &contents, json.as_bytes());
@@ -281,6 +313,11 @@ fn read_flat<T: mlp::Scalar + mlp::io::ToLeBytes>(
     path: &Path,
 ) -> Result<Vec<T>, Error> {
     read_tensor::<T>(st, name, &[len]).map_err(|e| bad(path, e.to_string()))
+}
+
+/// Where each actor's episode sequence stood at the checkpoint (empty for older checkpoints).
+pub fn actor_marks(run: &Path) -> Result<Vec<ActorMark>, Error> {
+    Ok(read_state(&dir_of(run))?.actors)
 }
 
 /// The run configuration saved with a checkpoint.

@@ -39,6 +39,8 @@ pub struct ServeOptions {
     /// (written to `grpc.addr`): for local runs side by side, which would otherwise race for the
     /// default port. Off for a learner that remote actors find at a fixed address.
     pub grpc_fallback: bool,
+    /// The core was restored from the run's checkpoint: so is the learner's view of its actors.
+    pub resumed: bool,
 }
 
 /// Counts of refused input, by reason class.
@@ -68,9 +70,14 @@ pub struct ServeReport {
 
 /// Saves a checkpoint. A failure (a full disk) leaves the previous one intact: it is said and
 /// counted, and training goes on; the next checkpoint tries again.
-pub(crate) fn save_checkpoint(core: &LearnerCore, run_dir: &Path, report: &mut ServeReport) {
+pub(crate) fn save_checkpoint(
+    core: &LearnerCore,
+    run_dir: &Path,
+    actors: &[checkpoint::ActorMark],
+    report: &mut ServeReport,
+) {
     let epoch = core.counters().epoch;
-    match checkpoint::save(core, run_dir) {
+    match checkpoint::save_with_actors(core, run_dir, actors) {
         Ok(()) => {
             report.last_checkpoint_epoch = Some(epoch);
             report.last_checkpoint_failed = false;

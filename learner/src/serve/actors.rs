@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use super::Refusals;
+use crate::checkpoint as learner_mark;
 
 /// The learner's view of one actor, for drop detection.
 #[derive(Debug, Clone)]
@@ -21,6 +22,58 @@ pub(crate) struct ActorSeen {
     pub dropped: u64,
     /// Episodes resent after a reconnect that were already stored: acknowledged, not stored.
     pub duplicates: u64,
+    /// Sequence numbers of this actor's earlier processes (each restart starts again at 0).
+    pub earlier_sequences: u64,
+    /// Episodes stored after the checkpoint a restarted learner came back from: lost with the
+    /// process that stored them (the first gap after a restart).
+    pub lost_in_restart: u64,
+    /// Restored from a checkpoint, nothing stored since: the next gap is a restart's loss.
+    pub restored: bool,
+}
+
+impl ActorSeen {
+    pub fn restore(m: &learner_mark::ActorMark) -> ActorSeen {
+        ActorSeen {
+            id: m.id,
+            incarnation: m.incarnation,
+            transport: if m.transport == "grpc" {
+                "grpc"
+            } else {
+                "iceoryx2"
+            },
+            host: String::new(),
+            next_sequence: m.next_sequence,
+            episodes: m.episodes,
+            last_seen: Instant::now(),
+            rejected: m.rejected,
+            dropped: m.dropped,
+            duplicates: m.duplicates,
+            earlier_sequences: m.earlier_sequences,
+            lost_in_restart: m.lost_in_restart,
+            restored: true,
+        }
+    }
+
+    pub fn mark(&self) -> learner_mark::ActorMark {
+        learner_mark::ActorMark {
+            id: self.id,
+            transport: self.transport.to_string(),
+            incarnation: self.incarnation,
+            next_sequence: self.next_sequence,
+            earlier_sequences: self.earlier_sequences,
+            episodes: self.episodes,
+            rejected: self.rejected,
+            dropped: self.dropped,
+            duplicates: self.duplicates,
+            lost_in_restart: self.lost_in_restart,
+        }
+    }
+
+    /// Every sequence number this actor's processes used is one of: stored, refused, lost in a
+    /// gap, lost in a learner restart. (Resent duplicates reuse numbers already counted.)
+    pub fn sequences(&self) -> u64 {
+        self.earlier_sequences + self.next_sequence
+    }
 }
 
 /// Counts sequence gaps per actor as drops and returns false for a duplicate (a gRPC actor
@@ -49,13 +102,23 @@ pub(crate) fn track_actor(
             false
         }
         Some(a) => {
-            if a.incarnation == incarnation && sequence > a.next_sequence {
-                refusals.dropped += sequence - a.next_sequence;
-                a.dropped += sequence - a.next_sequence;
+            let same = a.incarnation == incarnation
+                && (transport == "grpc" || sequence >= a.next_sequence);
+            if same && sequence > a.next_sequence {
+                let gap = sequence - a.next_sequence;
+                if a.restored {
+                    a.lost_in_restart += gap;
+                } else {
+                    refusals.dropped += gap;
+                    a.dropped += gap;
+                }
+            } else if !same {
+                // A restarted process: its numbers start again.
+                a.earlier_sequences += a.next_sequence;
             }
+            a.restored = false;
             a.incarnation = incarnation;
             a.next_sequence = sequence + 1;
-            a.episodes += 1;
             a.last_seen = Instant::now();
             true
         }
@@ -66,14 +129,27 @@ pub(crate) fn track_actor(
                 transport,
                 host: host.to_string(),
                 next_sequence: sequence + 1,
-                episodes: 1,
+                episodes: 0,
                 last_seen: Instant::now(),
                 rejected: 0,
                 dropped: 0,
                 duplicates: 0,
+                earlier_sequences: 0,
+                lost_in_restart: 0,
+                restored: false,
             });
             true
         }
+    }
+}
+
+/// Counts an episode `track_actor` let through as stored (not refused by the replay).
+pub(crate) fn count_stored(actors: &mut [ActorSeen], id: u32, transport: &str) {
+    if let Some(a) = actors
+        .iter_mut()
+        .find(|a| a.id == id && a.transport == transport)
+    {
+        a.episodes += 1;
     }
 }
 
@@ -103,8 +179,13 @@ mod tests {
     #[test]
     fn a_resent_episode_is_a_counted_duplicate_and_a_gap_a_drop() {
         let (mut actors, mut refusals) = (Vec::new(), Refusals::default());
-        let mut see =
-            |inc: u64, seq: u64| track_actor(&mut actors, 7, inc, "grpc", "h", seq, &mut refusals);
+        let mut see = |inc: u64, seq: u64| {
+            let fresh = track_actor(&mut actors, 7, inc, "grpc", "h", seq, &mut refusals);
+            if fresh {
+                count_stored(&mut actors, 7, "grpc");
+            }
+            fresh
+        };
         assert!(see(1, 0) && see(1, 1) && see(1, 2));
         // A reconnect resends 1 and 2: already stored.
         assert!(!see(1, 1) && !see(1, 2));
@@ -115,5 +196,58 @@ mod tests {
         let a = &actors[0];
         assert_eq!((a.episodes, a.duplicates, a.dropped), (5, 2, 1));
         assert_eq!(refusals.dropped, 1);
+        assert_eq!(a.sequences(), 5 + 1);
+    }
+
+    #[test]
+    fn a_restored_actor_knows_checkpointed_resends_and_counts_what_the_restart_lost() {
+        let (mut actors, mut refusals) = (Vec::new(), Refusals::default());
+        for seq in 0..10 {
+            assert!(track_actor(
+                &mut actors,
+                3,
+                9,
+                "grpc",
+                "h",
+                seq,
+                &mut refusals
+            ));
+            count_stored(&mut actors, 3, "grpc");
+        }
+        // Checkpointed at 6 stored; 7..9 were stored after it and died with the learner.
+        let mut at_checkpoint = actors[0].mark();
+        at_checkpoint.next_sequence = 6;
+        at_checkpoint.episodes = 6;
+        let mut actors = vec![ActorSeen::restore(&at_checkpoint)];
+        // The actor resends its unacknowledged 5 (stored before the checkpoint), then goes on at 12.
+        assert!(!track_actor(
+            &mut actors,
+            3,
+            9,
+            "grpc",
+            "h",
+            5,
+            &mut refusals
+        ));
+        assert!(track_actor(
+            &mut actors,
+            3,
+            9,
+            "grpc",
+            "h",
+            12,
+            &mut refusals
+        ));
+        count_stored(&mut actors, 3, "grpc");
+        let a = &actors[0];
+        assert_eq!(
+            (a.episodes, a.duplicates, a.lost_in_restart, a.dropped),
+            (7, 1, 6, 0)
+        );
+        assert_eq!(a.sequences(), a.episodes + a.lost_in_restart + a.dropped);
+        assert_eq!(
+            refusals.dropped, 0,
+            "a restart's loss is not a transport drop"
+        );
     }
 }

@@ -8,7 +8,7 @@ use replay::EpisodeShape;
 use transport::wire::{EpisodeRecord, EpochStats, RunState, WeightsRecord};
 use transport::Ipc;
 
-use super::actors::{list_actor_episodes, track_actor, ActorSeen};
+use super::actors::{count_stored, list_actor_episodes, track_actor, ActorSeen};
 use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
 use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
 use super::versions::VersionLease;
@@ -94,7 +94,14 @@ impl<'o> LearnerState<'o> {
             report: ServeReport::default(),
             versions: VersionLease::open(&opts.run_dir)?,
             stopping: false,
-            actors: Vec::new(),
+            actors: if opts.resumed {
+                checkpoint::actor_marks(&opts.run_dir)?
+                    .iter()
+                    .map(ActorSeen::restore)
+                    .collect()
+            } else {
+                Vec::new()
+            },
             last_losses: EpochLosses::default(),
             last_epoch_stats: EpochStats {
                 alpha: f64::NAN,
@@ -182,7 +189,11 @@ impl<'o> LearnerState<'o> {
                     Ingested::Duplicate
                 } else {
                     match self.core.ingest(&self.incoming.episode) {
-                        Ok(()) => Ingested::Stored,
+                        Ok(()) => {
+                            let id = self.incoming.actor_id;
+                            count_stored(&mut self.actors, id, arrival.transport);
+                            Ingested::Stored
+                        }
                         Err(e) => Ingested::Refused(e.to_string()),
                     }
                 }
@@ -253,7 +264,8 @@ impl<'o> LearnerState<'o> {
         self.publish(epoch as u32, done)?;
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
-            save_checkpoint(&self.core, &self.opts.run_dir, &mut self.report);
+            let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
+            save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
         }
         Ok(done)
     }
@@ -362,7 +374,8 @@ impl<'o> LearnerState<'o> {
         self.broadcast(true)?;
         self.core.counters_mut().wall_s = self.wall_s();
         if self.core.counters().episodes > 0 {
-            save_checkpoint(&self.core, &self.opts.run_dir, &mut self.report);
+            let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
+            save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
         }
         Ok(())
     }
@@ -389,6 +402,21 @@ impl<'o> LearnerState<'o> {
         self.report.episodes = self.core.counters().episodes;
         self.report.updates = self.core.agent().updates();
         self.report.weight_version = self.versions.current();
+        // Where every actor's episodes went, for whoever checks the run's books.
+        for a in &self.actors {
+            eprintln!(
+                "learner: actor {} over {}: {} sequence numbers: {} stored, {} rejected, {} lost \
+                 in gaps, {} lost in a learner restart; {} resent duplicates",
+                a.id,
+                a.transport,
+                a.sequences(),
+                a.episodes,
+                a.rejected,
+                a.dropped,
+                a.lost_in_restart,
+                a.duplicates
+            );
+        }
         self.tell_status(RunState::Done);
         if self.grpc.is_some() {
             // Let watchers see the final state before the server goes away.

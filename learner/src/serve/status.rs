@@ -110,6 +110,8 @@ pub(crate) fn fill_status(
             rejected: a.rejected,
             dropped: a.dropped,
             duplicates: a.duplicates,
+            lost_in_restart: a.lost_in_restart,
+            sequences: a.sequences(),
         })
         .collect();
     s.rejected = v.report.refusals.rejected;
