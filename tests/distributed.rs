@@ -300,3 +300,45 @@ fn a_second_local_run_takes_a_free_grpc_port_when_the_default_is_taken() {
     );
     assert_eq!(metrics(&dir).len(), 1);
 }
+
+/// An evaluator that comes late (restarted, or slower than the learner) still scores every epoch:
+/// the learner keeps each epoch's weights in the run directory's spool until it has them; the
+/// shared-memory queue alone hands a new subscriber only the newest.
+#[test]
+fn an_evaluator_started_after_the_last_epoch_scores_every_epoch() {
+    let dir = run_dir("late-eval");
+    let mut sets = TINY.to_vec();
+    sets.push("epochs=5");
+    write_config(&dir, "reach", "ddpg", &sets);
+    let run_id = 0x1a7e_0000_0000_0005u64 ^ u64::from(std::process::id());
+    let hex = format!("{run_id:016x}");
+    let mut learner = role(&dir, &hex, "learner", &[], "learner.log");
+    let _actor = role(&dir, &hex, "actor", &["--actor-id", "0"], "actor.log");
+    // The learner has ended its last epoch (its record is in the spool) and waits for the verdict.
+    let last = dir.join("epochs/00000005.weights");
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while !last.is_file() {
+        assert!(std::time::Instant::now() < deadline, "{}", learner.output());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(metrics(&dir).is_empty());
+    let mut evaluator = role(&dir, &hex, "evaluator", &[], "evaluator.log");
+    assert!(
+        learner
+            .wait_for(Duration::from_secs(120))
+            .expect("learner exits")
+            .success(),
+        "{}",
+        learner.output()
+    );
+    evaluator
+        .wait_for(Duration::from_secs(30))
+        .expect("evaluator exits");
+    let epochs: Vec<u64> = metrics(&dir)
+        .iter()
+        .filter_map(|l| l["epoch"].as_u64())
+        .collect();
+    assert_eq!(epochs, vec![1, 2, 3, 4, 5], "{}", evaluator.output());
+    let left = std::fs::read_dir(dir.join("epochs")).map_or(0, |d| d.count());
+    assert_eq!(left, 0, "scored epochs leave the spool");
+}

@@ -169,20 +169,30 @@ pub fn run(
     // Epochs already in metrics.jsonl (a restarted evaluator, a resumed run) are not evaluated
     // again, and a stop for one of them ends this evaluator too.
     let mut evaluated = log.last_epoch();
+    let spool = transport::EpochSpool::new(&opts.run_dir);
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {
             return log.retry().map(|()| evaluated).map_err(io);
         }
-        // Every queued epoch-end record, oldest first.
+        // The next epoch from the spool when the learner kept it there, else every queued
+        // epoch-end record, oldest first.
         let mut pending = false;
         let mut bad = None;
-        epochs_rx.receive(|b| match record.decode_into(b) {
+        let mut decode = |b: &[u8]| match record.decode_into(b) {
             Ok(()) => pending = true,
             Err(e) => bad = Some(e.to_string()),
-        })?;
+        };
+        match spool.take(evaluated as u32 + 1) {
+            Some(b) => decode(&b),
+            None => {
+                epochs_rx.receive(decode)?;
+            }
+        }
         if let Some(e) = bad {
             eprintln!("evaluator: refused a weights record: {e}");
+            // A damaged spool file is not read twice; the queue may still bring that epoch.
+            spool.done_through(evaluated as u32 + 1);
             continue;
         }
         if pending && record.epoch as usize > evaluated && record.run_id == opts.ipc.run_id {
@@ -239,6 +249,9 @@ pub fn run(
                 Err(e) => return Err(e.into()),
             }
             evaluated = epoch;
+            if log.pending() == 0 {
+                spool.done_through(epoch as u32);
+            }
             if record.stop {
                 return log.retry().map(|()| evaluated).map_err(io);
             }

@@ -234,16 +234,17 @@ fn ipc_left(marker: &Path) -> Vec<String> {
 /// duplicates) from `learner: actor N over T: S sequence numbers: A stored, R rejected, ...`.
 fn books(log: &str) -> Vec<(String, [u64; 6])> {
     log.lines()
-        .filter(|l| l.contains(" sequence numbers: "))
         .filter_map(|l| {
-            let who = l.split(": ").nth(1)?.to_string();
-            let nums: Vec<u64> = l
+            let (head, counts) = l.split_once(" sequence numbers: ")?;
+            let (who, sequences) = head.strip_prefix("learner: ")?.rsplit_once(": ")?;
+            let mut n = [0u64; 6];
+            n[0] = sequences.parse().ok()?;
+            let rest: Vec<u64> = counts
                 .split(|c: char| !c.is_ascii_digit())
-                .filter_map(|n| n.parse().ok())
+                .filter_map(|x| x.parse().ok())
                 .collect();
-            // actor id, then the six counts.
-            let n: [u64; 6] = nums.get(1..7)?.try_into().ok()?;
-            Some((who, n))
+            n[1..].copy_from_slice(rest.get(..5)?);
+            Some((who.to_string(), n))
         })
         .collect()
 }

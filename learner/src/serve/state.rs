@@ -51,6 +51,8 @@ pub(crate) struct LearnerState<'o> {
     record: WeightsRecord,
     bytes: Vec<u8>,
     incoming: EpisodeRecord,
+    /// Epoch-end weights kept until the evaluator has them.
+    spool: transport::EpochSpool,
     /// Last, so it outlives the ports made from it.
     _ipc: Ipc,
 }
@@ -112,6 +114,7 @@ impl<'o> LearnerState<'o> {
             record: WeightsRecord::default(),
             bytes: Vec::new(),
             incoming: EpisodeRecord::default(),
+            spool: transport::EpochSpool::new(&opts.run_dir),
         };
         state.tell_status(RunState::Training);
         Ok(state)
@@ -262,6 +265,10 @@ impl<'o> LearnerState<'o> {
         list_actor_episodes(&self.actors, &mut self.record.actor_episodes);
         self.versions.advance();
         self.publish(epoch as u32, done)?;
+        // On disk first, so an evaluator that finds the queue's record finds this one too.
+        if let Err(e) = self.spool.put(epoch as u32, &self.bytes) {
+            eprintln!("learner: cannot keep epoch {epoch}'s weights for the evaluator: {e}");
+        }
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
             let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
