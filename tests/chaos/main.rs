@@ -12,11 +12,12 @@ use std::time::{Duration, Instant};
 use fetchrl_tests::{metrics, weights_at_exit, write_config, Proc};
 
 /// Fault-free epochs per soak minute: the chaos run is sized so faults land throughout it.
-const EPOCHS_PER_MINUTE: f64 = 60.0;
+const EPOCHS_PER_MINUTE: f64 = 30.0;
 const SETS: &[&str] = &[
-    "episodes_per_epoch=10",
+    // An epoch takes longer than its evaluation (as in real runs), so the evaluator keeps up.
+    "episodes_per_epoch=20",
     "updates_per_episode=20",
-    "eval_episodes=10",
+    "eval_episodes=5",
     "agent.batch_size=64",
     "agent.hidden=[64, 64]",
     "agent.threads=1",
@@ -497,7 +498,7 @@ fn main() {
         .map(|f| format!("reference: {f}"))
         .collect();
     failures.extend(chaos.failures.iter().map(|f| format!("chaos: {f}")));
-    // Within noise: 30 test episodes each side; Reach is solved by both or the soak broke it.
+    // Within noise: 15 test episodes each side; Reach is solved by both or the soak broke it.
     if chaos.success < reference.success - 0.25 {
         failures.push(format!(
             "final success with faults {:.2} is below the fault-free {:.2} by more than noise",

@@ -27,17 +27,18 @@ impl EpochSpool {
     }
 
     /// Keeps `record` for `epoch` (whole or not at all: written aside, then renamed), and drops
-    /// the oldest beyond [`KEEP`].
-    pub fn put(&self, epoch: u32, record: &[u8]) -> std::io::Result<()> {
+    /// the oldest beyond [`KEEP`]; returns the epochs dropped unscored.
+    pub fn put(&self, epoch: u32, record: &[u8]) -> std::io::Result<Vec<u32>> {
         std::fs::create_dir_all(&self.dir)?;
         let tmp = self.dir.join(format!(".{epoch:08}.tmp"));
         std::fs::write(&tmp, record)?;
         std::fs::rename(&tmp, self.path(epoch))?;
         let kept = self.epochs();
-        for &old in kept.iter().take(kept.len().saturating_sub(KEEP)) {
+        let dropped = kept[..kept.len().saturating_sub(KEEP)].to_vec();
+        for &old in &dropped {
             let _ = std::fs::remove_file(self.path(old));
         }
-        Ok(())
+        Ok(dropped)
     }
 
     /// The record of `epoch`, if it is kept.
@@ -78,7 +79,15 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let spool = EpochSpool::new(&dir);
         for e in 1..=(KEEP as u32 + 5) {
-            spool.put(e, &e.to_le_bytes()).unwrap();
+            let dropped = spool.put(e, &e.to_le_bytes()).unwrap();
+            assert_eq!(
+                dropped,
+                if e as usize > KEEP {
+                    vec![e - KEEP as u32]
+                } else {
+                    vec![]
+                }
+            );
         }
         assert_eq!(spool.take(5), None, "the oldest beyond KEEP were dropped");
         assert_eq!(spool.take(6), Some(6u32.to_le_bytes().to_vec()));

@@ -266,8 +266,16 @@ impl<'o> LearnerState<'o> {
         self.versions.advance();
         self.publish(epoch as u32, done)?;
         // On disk first, so an evaluator that finds the queue's record finds this one too.
-        if let Err(e) = self.spool.put(epoch as u32, &self.bytes) {
-            eprintln!("learner: cannot keep epoch {epoch}'s weights for the evaluator: {e}");
+        match self.spool.put(epoch as u32, &self.bytes) {
+            Ok(dropped) if !dropped.is_empty() => eprintln!(
+                "learner: the evaluator is more than {} epochs behind: epoch(s) {dropped:?} \
+                 dropped unscored",
+                transport::spool::KEEP
+            ),
+            Ok(_) => {}
+            Err(e) => {
+                eprintln!("learner: cannot keep epoch {epoch}'s weights for the evaluator: {e}")
+            }
         }
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
