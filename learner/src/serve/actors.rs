@@ -104,17 +104,19 @@ pub(crate) fn track_actor(
         Some(a) => {
             let same = a.incarnation == incarnation
                 && (transport == "grpc" || sequence >= a.next_sequence);
-            if same && sequence > a.next_sequence {
-                let gap = sequence - a.next_sequence;
-                if a.restored {
-                    a.lost_in_restart += gap;
-                } else {
-                    refusals.dropped += gap;
-                    a.dropped += gap;
-                }
-            } else if !same {
-                // A restarted process: its numbers start again.
+            // Numbers skipped: a gap in this process, or the first ones of a restarted process
+            // (whose numbers start again at 0) that never arrived.
+            let gap = if same {
+                sequence.saturating_sub(a.next_sequence)
+            } else {
                 a.earlier_sequences += a.next_sequence;
+                sequence
+            };
+            if a.restored {
+                a.lost_in_restart += gap;
+            } else {
+                refusals.dropped += gap;
+                a.dropped += gap;
             }
             a.restored = false;
             a.incarnation = incarnation;
@@ -123,6 +125,8 @@ pub(crate) fn track_actor(
             true
         }
         None => {
+            // Its first numbers never arrived (sent to a learner that died, say).
+            refusals.dropped += sequence;
             actors.push(ActorSeen {
                 id,
                 incarnation,
@@ -132,7 +136,7 @@ pub(crate) fn track_actor(
                 episodes: 0,
                 last_seen: Instant::now(),
                 rejected: 0,
-                dropped: 0,
+                dropped: sequence,
                 duplicates: 0,
                 earlier_sequences: 0,
                 lost_in_restart: 0,
@@ -193,10 +197,12 @@ mod tests {
         assert!(see(1, 4));
         // A restarted process (new incarnation) starts again at 0.
         assert!(see(2, 0));
+        // Another, whose first two episodes never arrived.
+        assert!(see(3, 2));
         let a = &actors[0];
-        assert_eq!((a.episodes, a.duplicates, a.dropped), (5, 2, 1));
-        assert_eq!(refusals.dropped, 1);
-        assert_eq!(a.sequences(), 5 + 1);
+        assert_eq!((a.episodes, a.duplicates, a.dropped), (6, 2, 3));
+        assert_eq!(refusals.dropped, 3);
+        assert_eq!(a.sequences(), a.episodes + a.dropped);
     }
 
     #[test]
