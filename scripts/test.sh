@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
-# the conformance run against gymnasium-robotics, the update cross-check against PyTorch, the
-# readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics, a GIF decoder), and the
-# compose deployment on this host's Docker Engine and the stack on a three-engine Docker Swarm made on
-# this host (each skipped, saying why, when there is no Docker Engine).
+# the conformance run against gymnasium-robotics, the update cross-check against PyTorch, a
+# 2-minute chaos soak, the readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics,
+# a GIF decoder), and the compose deployment on this host's Docker Engine and the stack on a
+# three-engine Docker Swarm made on this host (each skipped, saying why, when there is no Docker
+# Engine).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -12,6 +13,8 @@ cargo build --release --locked
 cargo test --workspace --release --locked
 tests/conformance/run.sh
 tests/crosscheck/run.sh
+# The chaos soak: 2 minutes of seeded kills and stops (a new schedule each run; the seed is printed).
+scripts/chaos.sh --minutes 2 --seed "${FETCHRL_CHAOS_SEED:-$(( $(date +%s) % 100000 ))}"
 tests/viewers/run.sh
 tests/report/run.sh
 tests/deploy/manifests.sh

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use fetchrl_tests::{metrics, weights_at_exit, write_config, Proc};
 
 /// Fault-free epochs per soak minute: the chaos run is sized so faults land throughout it.
-const EPOCHS_PER_MINUTE: f64 = 30.0;
+const EPOCHS_PER_MINUTE: f64 = 45.0;
 const SETS: &[&str] = &[
     // An epoch takes longer than its evaluation (as in real runs), so the evaluator keeps up.
     "episodes_per_epoch=20",
@@ -277,6 +277,7 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
     let deadline = started + Duration::from_secs(600) + fault_window.unwrap_or_default() * 4;
     let mut next_fault = started + Duration::from_secs(3);
     let mut faults = serde_json::Map::new();
+    let mut last_fault_time = Duration::ZERO;
     while Instant::now() < deadline {
         let now = Instant::now();
         let done_epochs = metrics(dir).len();
@@ -308,6 +309,9 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
             break;
         }
         let faulting = fault_window.is_some_and(|w| now - started < w) && done_epochs < epochs;
+        if faulting {
+            last_fault_time = now - started;
+        }
         if faulting && now >= next_fault && !run_over {
             let r = &mut roles[rng.below(ROLES.len())];
             if r.pending == Pending::None && r.proc.is_some() {
@@ -355,7 +359,8 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
         .filter_map(|l| l["success_rate"].as_f64())
         .collect();
     let success = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
-    let figures = figures(dir, &roles, faults, wall_s, success);
+    let mut figures = figures(dir, &roles, faults, wall_s, success);
+    figures["faults_over_s"] = last_fault_time.as_secs_f64().into();
     Outcome {
         epochs: m.len(),
         wall_s,
