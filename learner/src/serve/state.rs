@@ -124,7 +124,7 @@ impl<'o> LearnerState<'o> {
         self.wall0 + self.started.elapsed().as_secs_f64()
     }
 
-    /// Sends the current weights (version `self.versions.current()`) to every actor, local and remote.
+    /// Sends the current weights (at the current version) to every actor, local and remote.
     pub fn publish(&mut self, epoch: u32, stop: bool) -> Result<(), Error> {
         let stats = self.last_epoch_stats;
         weights_record(
@@ -141,6 +141,12 @@ impl<'o> LearnerState<'o> {
             server.publish_weights(self.versions.current(), &self.bytes);
         }
         self.weights_tx.publish(&self.bytes).map_err(transport_err)
+    }
+
+    /// Saves a checkpoint with where each actor's episode sequence stands (failures are counted).
+    fn checkpoint(&mut self) {
+        let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
+        save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
     }
 
     /// A new version of the weights, published.
@@ -279,8 +285,7 @@ impl<'o> LearnerState<'o> {
         }
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
-            let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
-            save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
+            self.checkpoint();
         }
         Ok(done)
     }
@@ -389,8 +394,7 @@ impl<'o> LearnerState<'o> {
         self.broadcast(true)?;
         self.core.counters_mut().wall_s = self.wall_s();
         if self.core.counters().episodes > 0 {
-            let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
-            save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
+            self.checkpoint();
         }
         Ok(())
     }
