@@ -61,15 +61,26 @@ pub struct Proc {
 }
 
 impl Proc {
+    /// Starts `fetchrl ARGS`; it gets SIGKILL if the test process dies first (a killed test
+    /// run leaves no learner or actor behind, a stopped one included).
     pub fn spawn(args: &[&str], log: PathBuf) -> Proc {
+        use std::os::unix::process::CommandExt;
         let f = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(fetchrl_bin())
-            .args(args)
+        let mut cmd = Command::new(fetchrl_bin());
+        cmd.args(args)
             .stdin(Stdio::null())
             .stdout(f.try_clone().expect("dup"))
-            .stderr(f)
-            .spawn()
-            .expect("spawn fetchrl");
+            .stderr(f);
+        // SAFETY: prctl(2) only, between fork and exec; it touches no memory of this process.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let child = cmd.spawn().expect("spawn fetchrl");
         Proc { child, log }
     }
 

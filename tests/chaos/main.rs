@@ -274,7 +274,10 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
     }
     let mut rng = Rng(seed);
     let started = Instant::now();
-    let deadline = started + Duration::from_secs(600) + fault_window.unwrap_or_default() * 4;
+    // Generous: four times the planned length (a busy machine) plus ten minutes.
+    let planned = Duration::from_secs_f64(epochs as f64 / EPOCHS_PER_MINUTE * 60.0);
+    let deadline =
+        started + Duration::from_secs(600) + planned.max(fault_window.unwrap_or_default()) * 4;
     let mut next_fault = started + Duration::from_secs(3);
     let mut faults = serde_json::Map::new();
     let mut last_fault_time = Duration::ZERO;
