@@ -51,6 +51,9 @@ pub enum BenchCommand {
     /// The learner's load ceiling: synthetic gRPC and shared-memory actors against a real
     /// learner on loopback (episodes/s stored, RSS, GetStatus latency, one stalled actor).
     Ingest(crate::bench_ingest::IngestArgs),
+    /// Wall time to solved (100 test episodes of one epoch ≥ 0.9) per seed and median: each seed
+    /// a fresh `fetchrl train`, stopped once solved.
+    Solve(crate::bench_solve::SolveArgs),
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -78,6 +81,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             json,
         } => learner(algo, threads, batch, hidden, updates, rounds, torch, json),
         BenchCommand::Ingest(args) => crate::bench_ingest::run(args),
+        BenchCommand::Solve(args) => crate::bench_solve::run(args),
     }
 }
 

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod bench_cmd;
 mod bench_ingest;
+mod bench_solve;
 mod dev_cmd;
 mod env_cmd;
 mod launch;

@@ -160,6 +160,8 @@ struct Row {
     met: &'static str,
     first_05: String,
     first_09: String,
+    /// The first epoch whose solve check passed, and when (median over seeds).
+    solved: String,
     study_first: &'static str,
     wall_min: String,
     env_steps: String,
@@ -179,6 +181,32 @@ fn first_epochs(runs: &[&Run], level: f64) -> String {
     match median(&mut hit) {
         Some(m) => format!("{m:.0} ({n}/{})", runs.len()),
         None => format!("not reached (0/{})", runs.len()),
+    }
+}
+
+/// "epoch N after M min (solved/seeds)", medians over the seeds that were solved — by the one
+/// definition (`solve` in metrics.jsonl: 100 test episodes of one epoch ≥ 0.9).
+fn solved_at(runs: &[&Run]) -> String {
+    if runs
+        .iter()
+        .all(|r| r.epochs.iter().all(|m| m.solve.is_none()))
+    {
+        return "not checked (run predates the check)".into();
+    }
+    let (mut epochs, mut mins): (Vec<f64>, Vec<f64>) = runs
+        .iter()
+        .filter_map(|r| {
+            let m = r
+                .epochs
+                .iter()
+                .find(|m| m.solve.is_some_and(|c| c.solved))?;
+            Some((m.epoch as f64, m.solve?.wall_s / 60.0))
+        })
+        .unzip();
+    let n = epochs.len();
+    match (median(&mut epochs), median(&mut mins)) {
+        (Some(e), Some(t)) => format!("epoch {e:.0} after {t:.1} min ({n}/{})", runs.len()),
+        _ => format!("not solved (0/{})", runs.len()),
     }
 }
 
@@ -243,6 +271,7 @@ fn rows(groups: &Groups) -> Vec<Row> {
                 met,
                 first_05: first_epochs(runs, 0.5),
                 first_09: first_epochs(runs, 0.9),
+                solved: solved_at(runs),
                 study_first: s.first,
                 wall_min: fmt_opt(median(&mut walls), 1),
                 env_steps: runs
@@ -261,7 +290,7 @@ pub fn last_mean(r: &Run, n: usize) -> f64 {
     tail.iter().map(|m| m.success_rate).sum::<f64>() / tail.len().max(1) as f64
 }
 
-const RESULT_HEADER: [&str; 14] = [
+const RESULT_HEADER: [&str; 15] = [
     "preset",
     "task",
     "algorithm",
@@ -273,12 +302,13 @@ const RESULT_HEADER: [&str; 14] = [
     "met",
     "first epoch, 5-epoch mean ≥ 0.5",
     "first epoch, 5-epoch mean ≥ 0.9",
+    "solved: 100 test episodes ≥ 0.9",
     "study: first epoch ≈ 1.0",
     "wall time, min (median)",
     "env steps",
 ];
 
-fn result_cells(r: &Row) -> [String; 14] {
+fn result_cells(r: &Row) -> [String; 15] {
     [
         r.preset.to_string(),
         r.task.to_string(),
@@ -295,6 +325,7 @@ fn result_cells(r: &Row) -> [String; 14] {
         r.met.into(),
         r.first_05.clone(),
         r.first_09.clone(),
+        r.solved.clone(),
         r.study_first.into(),
         r.wall_min.clone(),
         r.env_steps.clone(),

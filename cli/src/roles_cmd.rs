@@ -307,6 +307,7 @@ pub fn evaluator(args: EvaluatorArgs) -> Result<()> {
         episodes: args.episodes.unwrap_or(cfg.eval_episodes),
         run_dir: args.run.run_dir.clone(),
         replay: cfg.replay.clone(),
+        solve: cfg.solve.rule(),
     };
     let epochs = evaluator::run(&opts, &assets, shutdown)?;
     eprintln!(

@@ -436,19 +436,24 @@ fn log_name(stage: &Stage) -> &'static str {
     }
 }
 
-/// Starts `fetchrl ARGS` for a cell: stderr to the cell's log, stdout to a file beside it, and
-/// SIGTERM to the child if this process dies (a killed sweep leaves no training behind).
+/// Starts `fetchrl ARGS` for a cell: stderr to the cell's log, stdout to a file beside it.
 fn spawn_child(args: &[String], dir: &Path, stage: &Stage) -> Result<Child> {
-    use std::os::unix::process::CommandExt;
-    let exe = std::env::current_exe().context("locating the fetchrl binary")?;
     let log = dir.join(log_name(stage));
-    let err = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let out_path = match stage {
         Stage::Train => dir.join("sweep-train.json"),
         Stage::Eval => dir.join("eval.json.tmp"),
     };
-    let out = std::fs::File::create(&out_path)
-        .with_context(|| format!("creating {}", out_path.display()))?;
+    spawn_fetchrl(args, &out_path, &log)
+}
+
+/// Starts `fetchrl ARGS` (this binary) with stdout and stderr into files, and SIGTERM to the
+/// child if this process dies (a killed sweep or bench leaves no training behind).
+pub fn spawn_fetchrl(args: &[String], stdout: &Path, stderr: &Path) -> Result<Child> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe().context("locating the fetchrl binary")?;
+    let create =
+        |p: &Path| std::fs::File::create(p).with_context(|| format!("creating {}", p.display()));
+    let (out, err) = (create(stdout)?, create(stderr)?);
     let mut cmd = Command::new(exe);
     cmd.args(args).stdin(Stdio::null()).stdout(out).stderr(err);
     // SAFETY: prctl(2) only, between fork and exec; it touches no memory of this process.

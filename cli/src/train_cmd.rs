@@ -117,15 +117,23 @@ pub fn train(args: TrainArgs) -> Result<()> {
     summarise(&run, started.elapsed(), args.json)
 }
 
+/// The epochs in a run's `metrics.jsonl` (none when it is missing); a line that does not parse
+/// is skipped.
+pub fn metrics_of(run: &Path) -> Vec<learner::EpochMetrics> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
 /// The end of `train`: what the run reached, where it is, and what to run next (or, with
 /// `--json`, the same as one JSON object on stdout).
 pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()> {
-    let text = std::fs::read_to_string(run.join("metrics.jsonl"))
+    std::fs::metadata(run.join("metrics.jsonl"))
         .with_context(|| format!("reading {}", run.join("metrics.jsonl").display()))?;
-    let epochs: Vec<learner::EpochMetrics> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
+    let epochs = metrics_of(run);
+    let solved = epochs.iter().find(|m| m.solve.is_some_and(|c| c.solved));
     let best = epochs.iter().max_by(|a, b| {
         a.success_rate
             .total_cmp(&b.success_rate)
@@ -141,6 +149,7 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
                 "last": last,
                 "best_success_rate": best.map(|m| m.success_rate),
                 "best_epoch": best.map(|m| m.epoch),
+                "solved_epoch": solved.map(|m| m.epoch),
                 "wall_s": took.as_secs_f64(),
             })
         );
@@ -164,6 +173,16 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
         "  success (deterministic test episodes): last {:.2}, best {:.2} at epoch {}",
         last.success_rate, best.success_rate, best.epoch
     );
+    match solved.and_then(|m| m.solve.map(|c| (m, c))) {
+        Some((m, c)) => eprintln!(
+            "  solved at epoch {} after {:.1} min: {:.2} over {} test episodes",
+            m.epoch,
+            c.wall_s / 60.0,
+            c.success_rate,
+            c.episodes
+        ),
+        None => eprintln!("  not solved (100 test episodes of one epoch at ≥ 0.9) yet"),
+    }
     eprintln!("  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, logs)");
     eprintln!("next:");
     eprintln!(
@@ -221,6 +240,9 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
     let mut log = evaluator::RunLog::open(run, "trainer")
         .with_context(|| format!("opening {}", run.join("metrics.jsonl").display()))?;
     let first = trainer.counters().epoch;
+    if log.solved_at().is_some() {
+        trainer.mark_solved();
+    }
     let bar = if quiet {
         ProgressBar::hidden()
     } else {

@@ -101,7 +101,30 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     assert_eq!(m.len(), 3);
     assert_eq!(m[2]["epoch"], 3);
     assert_eq!(m[2]["updates"], 2400);
+    assert_solve_checks(&m);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The solve checks of a run: on every epoch whose own test reached 0.9 until one passes, none
+/// after it (a resumed run included), each over 100 episodes and ending after its epoch.
+fn assert_solve_checks(m: &[serde_json::Value]) {
+    let mut solved = false;
+    for line in m {
+        let check = line.get("solve");
+        let wanted = !solved && line["success_rate"].as_f64().unwrap() >= 0.9;
+        assert_eq!(check.is_some(), wanted, "solve check on {line}");
+        if let Some(c) = check {
+            assert_eq!(c["episodes"], 100, "{c}");
+            let rate = c["success_rate"].as_f64().unwrap();
+            assert_eq!(c["solved"].as_bool().unwrap(), rate >= 0.9, "{c}");
+            assert!(c["wall_s"].as_f64().unwrap() >= line["wall_s"].as_f64().unwrap());
+            solved = rate >= 0.9;
+        }
+    }
+    assert!(
+        m.iter().any(|l| l.get("solve").is_some()),
+        "Reach at ≥ 0.9 but never checked: {m:?}"
+    );
 }
 
 #[test]
@@ -129,5 +152,62 @@ fn bad_configurations_fail_clearly() {
     let out = fetchrl(&["eval", "--checkpoint", "/nonexistent/run"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/run"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-bench-solve-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let args = [
+        "bench",
+        "solve",
+        "--task",
+        "reach",
+        "--algo",
+        "ddpg",
+        "--preset",
+        "baselines",
+        "--seeds",
+        "1",
+        "--budget-min",
+        "15",
+        "--set",
+        "episodes_per_epoch=20",
+        "--set",
+        "grpc.bind=127.0.0.1:0",
+        "--out",
+        d,
+        "--json",
+    ];
+    let out = fetchrl(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["solved"], 1, "{s}");
+    let seed = &s["seeds"][0];
+    // The epoch it names is the first whose check passed in the run's own metrics.
+    let m = metrics(&dir.join("reach-ddpg-s1"));
+    let first = m
+        .iter()
+        .find(|l| l["solve"]["solved"].as_bool() == Some(true))
+        .expect("a passing check in metrics.jsonl");
+    assert_eq!(seed["epochs"], first["epoch"], "{seed}");
+    assert_eq!(seed["env_steps"], first["env_steps"], "{seed}");
+    assert_eq!(seed["check_episodes"], 100);
+    assert!(seed["check_success"].as_f64().unwrap() >= 0.9);
+    // The user's wait includes start-up: at least the run's own clock.
+    assert!(seed["wall_s"].as_f64().unwrap() >= seed["run_wall_s"].as_f64().unwrap());
+    assert_eq!(s["median_wall_s"], seed["wall_s"]);
+    assert_solve_checks(&m);
+
+    let again = fetchrl(&args);
+    assert!(again.status.success());
+    let s2: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(s2["seeds"][0]["wall_s"], seed["wall_s"], "measured again");
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already measured"));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use actor::weights::{apply, policy_from};
 use actor::{eval_seed, run_episode_observed};
@@ -18,7 +18,7 @@ use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
 
 mod runlog;
-pub use runlog::{tb_dir, RunLog};
+pub use runlog::{solved_at, tb_dir, RunLog};
 
 /// One line of `metrics.jsonl` (the same for single- and multi-process runs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,6 +42,85 @@ pub struct EpochMetrics {
     /// Version of the weights evaluated (multi-process runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weight_version: Option<u64>,
+    /// The check behind "solved", on the epochs whose own test reached the threshold.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solve: Option<SolveCheck>,
+}
+
+/// When a run counts as solved — the one definition the evaluator, `bench solve` and the report
+/// use: success over `episodes` deterministic test episodes (100) of one epoch's weights is at
+/// least `success` (0.9). Ten test episodes per epoch are too few to call it (one lucky epoch
+/// passes), so an epoch whose own test reaches `success` gets the longer check.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveRule {
+    /// 0 = never check.
+    pub episodes: usize,
+    pub success: f64,
+}
+
+/// The outcome of a solve check (in `metrics.jsonl` as `"solve"`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SolveCheck {
+    /// Test episodes of the check: the epoch's own and as many more as the rule asks.
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub solved: bool,
+    /// The run's seconds when the check ended (its time counts toward time to solve).
+    pub wall_s: f64,
+}
+
+impl SolveRule {
+    /// Whether an epoch whose own test gave `test` gets the check (until the run is solved).
+    pub fn wants_check(&self, already_solved: bool, test: &EvalResult) -> bool {
+        !already_solved && self.episodes > 0 && test.success_rate >= self.success
+    }
+
+    /// The check of an epoch whose own test gave `test` over `test_episodes`: the episodes after
+    /// those, up to the rule's count, with the same epoch's test seeds; returns the episodes and
+    /// the result over all of them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn check(
+        &self,
+        env: &mut FetchEnv,
+        policy: &mut Policy,
+        norm: &Normalizers,
+        rng: &mut rand_pcg::Pcg64,
+        epoch: usize,
+        test: &EvalResult,
+        test_episodes: usize,
+        scratch: &mut Episode,
+    ) -> (usize, EvalResult) {
+        let total = self.episodes.max(test_episodes);
+        let more = evaluate_episodes(
+            env,
+            policy,
+            norm,
+            rng,
+            epoch,
+            test_episodes..total,
+            scratch,
+            &mut |_, _, _| {},
+        );
+        let (n0, n1) = (test_episodes as f64, (total - test_episodes) as f64);
+        // Counts, so that 90 of 100 is exactly 0.9 (a weighted mean of rates may round below).
+        let successes = (test.success_rate * n0).round() + (more.success_rate * n1).round();
+        let all = EvalResult {
+            success_rate: successes / total as f64,
+            mean_final_distance: (test.mean_final_distance * n0 + more.mean_final_distance * n1)
+                / total as f64,
+        };
+        (total, all)
+    }
+
+    /// The check's record, `wall_s` being the run's seconds when it ended.
+    pub fn outcome(&self, (episodes, r): (usize, EvalResult), wall_s: f64) -> SolveCheck {
+        SolveCheck {
+            episodes,
+            success_rate: r.success_rate,
+            solved: r.success_rate >= self.success,
+            wall_s,
+        }
+    }
 }
 
 /// Result of a batch of deterministic test episodes.
@@ -87,9 +166,25 @@ pub fn evaluate_observed(
     scratch: &mut Episode,
     observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
 ) -> EvalResult {
+    evaluate_episodes(env, policy, norm, rng, epoch, 0..episodes, scratch, observe)
+}
+
+/// Test episodes `range` of `epoch` (each index has its own seed, so a range continues a test).
+#[allow(clippy::too_many_arguments)]
+fn evaluate_episodes(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    rng: &mut rand_pcg::Pcg64,
+    epoch: usize,
+    range: std::ops::Range<usize>,
+    scratch: &mut Episode,
+    observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
+) -> EvalResult {
     let mut input = vec![0.0f32; norm.input_dim()];
     let (mut successes, mut dist) = (0usize, 0.0);
-    for i in 0..episodes {
+    let episodes = range.len();
+    for i in range {
         dist += run_episode_observed(
             env,
             policy,
@@ -103,9 +198,10 @@ pub fn evaluate_observed(
         );
         successes += usize::from(scratch.final_success());
     }
+    let n = episodes.max(1) as f64;
     EvalResult {
-        success_rate: successes as f64 / episodes as f64,
-        mean_final_distance: dist / episodes as f64,
+        success_rate: successes as f64 / n,
+        mean_final_distance: dist / n,
     }
 }
 
@@ -118,6 +214,7 @@ pub struct EvaluatorOptions {
     /// `metrics.jsonl` is appended here.
     pub run_dir: PathBuf,
     pub replay: ReplayConfig,
+    pub solve: SolveRule,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -196,6 +293,7 @@ pub fn run(
             continue;
         }
         if pending && record.epoch as usize > evaluated && record.run_id == opts.ipc.run_id {
+            let received = Instant::now();
             let p = match policy.as_mut() {
                 Some(p) => p,
                 None => {
@@ -214,6 +312,23 @@ pub fn run(
                 &mut scratch,
             );
             let s = record.stats;
+            let solve = opts
+                .solve
+                .wants_check(log.solved_at().is_some(), &r)
+                .then(|| {
+                    let c = opts.solve.check(
+                        &mut env,
+                        p,
+                        &norm,
+                        &mut rng,
+                        epoch,
+                        &r,
+                        opts.episodes,
+                        &mut scratch,
+                    );
+                    opts.solve
+                        .outcome(c, s.wall_s + received.elapsed().as_secs_f64())
+                });
             let line = EpochMetrics {
                 epoch,
                 success_rate: r.success_rate,
@@ -227,6 +342,7 @@ pub fn run(
                 q_mean: s.q_mean,
                 alpha: (!s.alpha.is_nan()).then_some(s.alpha),
                 weight_version: Some(record.version),
+                solve,
             };
             if let Err(e) = log.append(&line, &record.actor_episodes) {
                 eprintln!(

@@ -25,6 +25,8 @@ pub struct RunLog {
     tb: Option<EventWriter>,
     /// The last epoch written (from the file on open), for rates and for skipping epochs.
     last: Option<EpochMetrics>,
+    /// The first epoch whose solve check passed (from the file on open): no check after it.
+    solved_at: Option<usize>,
     /// Lines not yet in the file (a full disk): written, in order, at the next append.
     pending: Vec<String>,
     /// The file's length after its last whole line: a line cut short by a full disk is cut
@@ -37,11 +39,13 @@ impl RunLog {
     /// `writer` names the process in the event file's name.
     pub fn open(run_dir: &Path, writer: &str) -> std::io::Result<Self> {
         let path = run_dir.join("metrics.jsonl");
-        let last = std::fs::read_to_string(&path)
+        let logged: Vec<EpochMetrics> = std::fs::read_to_string(&path)
             .unwrap_or_default()
             .lines()
-            .rev()
-            .find_map(|l| serde_json::from_str::<EpochMetrics>(l).ok());
+            .filter_map(|l| serde_json::from_str::<EpochMetrics>(l).ok())
+            .collect();
+        let solved_at = solved_at(&logged);
+        let last = logged.into_iter().last();
         let jsonl = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -55,6 +59,7 @@ impl RunLog {
             jsonl,
             tb,
             last,
+            solved_at,
             pending: Vec::new(),
             good_len,
         })
@@ -62,6 +67,11 @@ impl RunLog {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The first epoch whose solve check passed, if one has.
+    pub fn solved_at(&self) -> Option<usize> {
+        self.solved_at
     }
 
     /// The last epoch in `metrics.jsonl` (0 for a fresh run).
@@ -83,6 +93,9 @@ impl RunLog {
                 eprintln!("TensorBoard log stopped: {e}");
                 self.tb = None;
             }
+        }
+        if m.solve.is_some_and(|c| c.solved) {
+            self.solved_at.get_or_insert(m.epoch);
         }
         self.last = Some(m.clone());
         written
@@ -116,6 +129,14 @@ impl RunLog {
     }
 }
 
+/// The first epoch of `epochs` whose solve check passed.
+pub fn solved_at(epochs: &[EpochMetrics]) -> Option<usize> {
+    epochs
+        .iter()
+        .find(|m| m.solve.is_some_and(|c| c.solved))
+        .map(|m| m.epoch)
+}
+
 /// The epoch's scalars, tagged as CleanRL does (`charts/`, `losses/`), in one event.
 fn write_scalars(
     tb: &mut EventWriter,
@@ -146,6 +167,9 @@ fn write_scalars(
     ];
     if let Some(a) = m.alpha {
         values.push(("losses/alpha".into(), a));
+    }
+    if let Some(c) = m.solve {
+        values.push(("eval/solve_check_success_rate".into(), c.success_rate));
     }
     for a in actors {
         values.push((format!("actors/{}/episodes", a.actor_id), a.episodes as f64));

@@ -77,6 +77,38 @@ pub struct TrainConfig {
     /// The learner's gRPC status and control service.
     #[serde(default)]
     pub grpc: GrpcConfig,
+    /// When the run counts as solved.
+    #[serde(default)]
+    pub solve: SolveConfig,
+}
+
+/// Solved = success over `episodes` deterministic test episodes of one epoch's weights ≥
+/// `success`; the check runs on the epochs whose own test reaches `success`, until one passes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolveConfig {
+    /// Test episodes of the check (the epoch's own test counts toward them). 100; 0 = no check.
+    pub episodes: usize,
+    /// 0.9.
+    pub success: f64,
+}
+
+impl Default for SolveConfig {
+    fn default() -> Self {
+        SolveConfig {
+            episodes: 100,
+            success: 0.9,
+        }
+    }
+}
+
+impl SolveConfig {
+    pub fn rule(&self) -> evaluator::SolveRule {
+        evaluator::SolveRule {
+            episodes: self.episodes,
+            success: self.success,
+        }
+    }
 }
 
 /// Where the learner serves gRPC and how callers prove who they are.
@@ -200,6 +232,7 @@ impl TrainConfig {
             replay: ReplayConfig::default(),
             transport: TransportConfig::default(),
             grpc: GrpcConfig::default(),
+            solve: SolveConfig::default(),
         }
     }
 
@@ -310,6 +343,12 @@ impl TrainConfig {
             return Err(ConfigError::Invalid(
                 "transport.max_actors and transport.episode_queue must be positive".into(),
             ));
+        }
+        if !(self.solve.success > 0.0 && self.solve.success <= 1.0) {
+            return Err(ConfigError::Invalid(format!(
+                "solve.success = {} must be in (0, 1]",
+                self.solve.success
+            )));
         }
         if self.replay.capacity < fetch_env::MAX_EPISODE_STEPS {
             return Err(ConfigError::Invalid(

@@ -20,6 +20,8 @@ pub struct Trainer {
     pub(crate) policy: Policy,
     episode: Episode,
     input: Vec<f32>,
+    /// A solve check has passed (no more checks).
+    solved: bool,
 }
 
 impl Trainer {
@@ -33,7 +35,13 @@ impl Trainer {
             core,
             env,
             policy,
+            solved: false,
         })
+    }
+
+    /// Says that an earlier epoch of this run passed its solve check (a resumed run).
+    pub fn mark_solved(&mut self) {
+        self.solved = true;
     }
 
     pub fn config(&self) -> &TrainConfig {
@@ -90,10 +98,13 @@ impl Trainer {
         }
         let epoch = self.core.counters.epoch + 1;
         let eval = self.evaluate(epoch, self.core.cfg.eval_episodes);
+        let solve = self.solve_check(epoch, &eval);
         let losses = self.core.take_epoch_losses();
         let c = &mut self.core.counters;
         c.epoch = epoch;
         c.wall_s += started.elapsed().as_secs_f64();
+        let solve = solve.map(|counts| self.core.cfg.solve.rule().outcome(counts, c.wall_s));
+        self.solved |= solve.is_some_and(|c| c.solved);
         Ok(EpochMetrics {
             epoch,
             success_rate: eval.success_rate,
@@ -107,6 +118,24 @@ impl Trainer {
             q_mean: losses.q_mean,
             alpha: losses.alpha,
             weight_version: None,
+            solve,
+        })
+    }
+
+    /// The solve check of this epoch (episodes, result), when its own test reached the bar.
+    fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<(usize, EvalResult)> {
+        let rule = self.core.cfg.solve.rule();
+        rule.wants_check(self.solved, test).then(|| {
+            rule.check(
+                &mut self.env,
+                &mut self.policy,
+                &self.core.norm,
+                &mut self.core.rng,
+                epoch,
+                test,
+                self.core.cfg.eval_episodes,
+                &mut self.episode,
+            )
         })
     }
 

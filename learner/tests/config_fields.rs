@@ -59,6 +59,8 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ),
     ("grpc.tls_cert", Ok("\"/cert.pem\"")),
     ("grpc.tls_key", Ok("\"/key.pem\"")),
+    ("solve.episodes", Err("0 = no check; any count is a choice")),
+    ("solve.success", Ok("1.5")),
 ];
 
 fn resolve(overrides: &[String]) -> Result<TrainConfig, String> {

@@ -30,6 +30,7 @@ fn tiny(algo: Algo, seed: u64) -> TrainConfig {
 fn strip_time(m: &learner::EpochMetrics) -> learner::EpochMetrics {
     learner::EpochMetrics {
         wall_s: 0.0,
+        solve: m.solve.map(|c| evaluator::SolveCheck { wall_s: 0.0, ..c }),
         ..m.clone()
     }
 }

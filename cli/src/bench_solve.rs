@@ -1,0 +1,361 @@
+//! `fetchrl bench solve`: wall time to a solved task, per seed and median. Each seed is a real
+//! `fetchrl train` (learner, actors, evaluator), timed from its start until its metrics say
+//! solved — 100 deterministic test episodes of one epoch's weights at ≥ 0.9, the evaluator's
+//! check (`solve` in `metrics.jsonl`) — and then stopped. Seeds run one after another (side by
+//! side they would share the cores and slow each other); a seed with `solve.json` is not run
+//! again, so a killed bench resumes.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use agents::Algo;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fetch_env::Task;
+use learner::{EpochMetrics, Preset};
+use serde::{Deserialize, Serialize};
+
+#[derive(Args)]
+pub struct SolveArgs {
+    #[arg(long)]
+    pub task: Task,
+    #[arg(long)]
+    pub algo: Algo,
+    /// Seeds, comma-separated; each is a fresh run.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    pub seeds: Vec<u64>,
+    #[arg(long, default_value = "fast")]
+    pub preset: Preset,
+    /// Wall minutes a seed may take before it counts as not solved.
+    #[arg(long, default_value_t = 30.0)]
+    pub budget_min: f64,
+    /// Override any config field (as `train --set`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Actor processes per run (default: train's).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Where the runs go: `<task>-<algo>-s<seed>/` with `solve.json`, and `solve.json` of all.
+    #[arg(long, default_value = "runs/bench-solve")]
+    pub out: PathBuf,
+    /// One JSON object on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One seed's outcome (`solve.json` in its run directory).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SeedOutcome {
+    pub seed: u64,
+    pub solved: bool,
+    /// From `fetchrl train` starting to the solve check being in `metrics.jsonl` (or to the
+    /// budget's end): what a user waits.
+    pub wall_s: f64,
+    /// The run's own clock at the end of the passing check (training and evaluation only).
+    pub run_wall_s: Option<f64>,
+    /// The epoch whose check passed, else the last epoch reached.
+    pub epochs: usize,
+    pub env_steps: u64,
+    /// The passing check's success (or the best check's, when none passed).
+    pub check_success: Option<f64>,
+    pub check_episodes: Option<usize>,
+    /// Why it is not solved (budget, run ended, run failed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub why_not: Option<String>,
+}
+
+/// The bench's result (`OUT/solve.json`, or `--json`).
+#[derive(Debug, Serialize)]
+struct Summary<'a> {
+    task: Task,
+    algo: Algo,
+    preset: Preset,
+    overrides: &'a [String],
+    budget_min: f64,
+    definition: String,
+    seeds: &'a [SeedOutcome],
+    solved: usize,
+    /// Medians over all seeds, an unsolved seed counting as above every solved one (None when
+    /// the median seed is unsolved).
+    median_wall_s: Option<f64>,
+    median_epochs: Option<f64>,
+    median_env_steps: Option<f64>,
+    worst_wall_s: Option<f64>,
+}
+
+pub fn run(args: SolveArgs) -> Result<()> {
+    anyhow::ensure!(!args.seeds.is_empty(), "--seeds needs at least one seed");
+    anyhow::ensure!(
+        args.budget_min > 0.0 && args.budget_min.is_finite(),
+        "--budget-min must be positive"
+    );
+    let shutdown = crate::roles_cmd::shutdown_flag()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut outcomes = Vec::new();
+    for &seed in &args.seeds {
+        let dir = args
+            .out
+            .join(crate::sweep_cmd::cell_name(args.task, args.algo, seed));
+        let outcome = match read_outcome(&dir) {
+            Some(o) => {
+                eprintln!(
+                    "bench solve: seed {seed} already measured ({})",
+                    dir.display()
+                );
+                o
+            }
+            None => run_seed(&args, seed, &dir, &shutdown)?,
+        };
+        eprintln!("bench solve: {}", describe(&outcome));
+        outcomes.push(outcome);
+    }
+    let summary = summarise(&args, &outcomes);
+    let text = serde_json::to_string_pretty(&summary)?;
+    let path = args.out.join("solve.json");
+    std::fs::write(&path, format!("{text}\n"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print_table(&summary);
+    }
+    Ok(())
+}
+
+fn read_outcome(dir: &Path) -> Option<SeedOutcome> {
+    let text = std::fs::read_to_string(dir.join("solve.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Trains one seed from scratch until solved, the budget ends or the run does.
+fn run_seed(
+    args: &SolveArgs,
+    seed: u64,
+    dir: &Path,
+    shutdown: &std::sync::atomic::AtomicBool,
+) -> Result<SeedOutcome> {
+    // A half-done seed's time cannot be resumed honestly: it starts again.
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut train: Vec<String> = vec![
+        "train".into(),
+        "--task".into(),
+        args.task.to_string(),
+        "--algo".into(),
+        args.algo.to_string(),
+        "--preset".into(),
+        args.preset.to_string(),
+        "--seed".into(),
+        seed.to_string(),
+        // The budget, not the epoch count, ends an unsolved run.
+        "--epochs".into(),
+        "100000".into(),
+        "--out".into(),
+        dir.display().to_string(),
+        "--quiet".into(),
+    ];
+    for o in &args.overrides {
+        train.extend(["--set".into(), o.clone()]);
+    }
+    if let Some(n) = args.actors {
+        train.extend(["--actors".into(), n.to_string()]);
+    }
+    eprintln!(
+        "bench solve: seed {seed}: fetchrl {} (budget {} min)",
+        train.join(" "),
+        args.budget_min
+    );
+    let started = Instant::now();
+    let budget = Duration::from_secs_f64(args.budget_min * 60.0);
+    let mut child =
+        crate::sweep_cmd::spawn_fetchrl(&train, &dir.join("train.out"), &dir.join("train.log"))?;
+    let why_not = loop {
+        if shutdown.load(std::sync::atomic::Ordering::Relaxed) {
+            stop(&mut child);
+            bail!("interrupted; seed {seed} starts again when the bench is rerun");
+        }
+        if crate::train_cmd::metrics_of(dir)
+            .iter()
+            .any(|m| m.solve.is_some_and(|c| c.solved))
+        {
+            break None;
+        }
+        if let Some(status) = child.try_wait()? {
+            break Some(format!(
+                "the run ended ({status}) unsolved; see {}",
+                dir.join("train.log").display()
+            ));
+        }
+        if started.elapsed() >= budget {
+            break Some(format!("not solved within {} min", args.budget_min));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let wall_s = started.elapsed().as_secs_f64();
+    stop(&mut child);
+    let outcome = outcome_of(seed, wall_s, &crate::train_cmd::metrics_of(dir), why_not);
+    let text = serde_json::to_string_pretty(&outcome)?;
+    std::fs::write(dir.join("solve.json"), format!("{text}\n"))
+        .with_context(|| format!("writing {}", dir.join("solve.json").display()))?;
+    Ok(outcome)
+}
+
+/// SIGTERM (the run checkpoints and stops its roles), then waits.
+fn stop(child: &mut std::process::Child) {
+    // SAFETY: kill(2) on our own child's pid; no memory is touched.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let _ = child.wait();
+}
+
+/// A seed's outcome from its metrics: the first passing check, else the best check.
+fn outcome_of(
+    seed: u64,
+    wall_s: f64,
+    metrics: &[EpochMetrics],
+    why_not: Option<String>,
+) -> SeedOutcome {
+    let passed = metrics.iter().find(|m| m.solve.is_some_and(|c| c.solved));
+    let best = metrics
+        .iter()
+        .filter_map(|m| m.solve.map(|c| (m, c)))
+        .max_by(|a, b| a.1.success_rate.total_cmp(&b.1.success_rate));
+    let at = passed.or(metrics.last());
+    let check = passed.and_then(|m| m.solve).or(best.map(|(_, c)| c));
+    SeedOutcome {
+        seed,
+        solved: passed.is_some(),
+        wall_s,
+        run_wall_s: passed.and_then(|m| m.solve).map(|c| c.wall_s),
+        epochs: at.map_or(0, |m| m.epoch),
+        env_steps: at.map_or(0, |m| m.env_steps),
+        check_success: check.map(|c| c.success_rate),
+        check_episodes: check.map(|c| c.episodes),
+        why_not: if passed.is_some() { None } else { why_not },
+    }
+}
+
+/// The median of `values` where `None` (unsolved) ranks above every number; None when the
+/// median itself is unsolved.
+fn median_ranked(values: &[Option<f64>]) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().map(|x| x.unwrap_or(f64::INFINITY)).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let m = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    };
+    m.is_finite().then_some(m)
+}
+
+fn summarise<'a>(args: &'a SolveArgs, seeds: &'a [SeedOutcome]) -> Summary<'a> {
+    let of = |f: &dyn Fn(&SeedOutcome) -> f64| -> Vec<Option<f64>> {
+        seeds.iter().map(|o| o.solved.then(|| f(o))).collect()
+    };
+    let walls = of(&|o| o.wall_s);
+    let solved = seeds.iter().filter(|o| o.solved).count();
+    Summary {
+        task: args.task,
+        algo: args.algo,
+        preset: args.preset,
+        overrides: &args.overrides,
+        budget_min: args.budget_min,
+        definition: "success over 100 deterministic test episodes of one epoch's weights ≥ 0.9 \
+                     (solve.episodes, solve.success)"
+            .into(),
+        seeds,
+        solved,
+        median_wall_s: median_ranked(&walls),
+        median_epochs: median_ranked(&of(&|o| o.epochs as f64)),
+        median_env_steps: median_ranked(&of(&|o| o.env_steps as f64)),
+        worst_wall_s: (solved == seeds.len())
+            .then(|| walls.iter().flatten().copied().fold(0.0, f64::max)),
+    }
+}
+
+fn describe(o: &SeedOutcome) -> String {
+    match (&o.why_not, o.check_success) {
+        (None, Some(s)) => format!(
+            "seed {}: solved at epoch {} ({} env steps) in {:.1} min ({:.2} over {} test episodes)",
+            o.seed,
+            o.epochs,
+            o.env_steps,
+            o.wall_s / 60.0,
+            s,
+            o.check_episodes.unwrap_or(0)
+        ),
+        (why, best) => format!(
+            "seed {}: not solved: {} (epoch {}, best check {})",
+            o.seed,
+            why.as_deref().unwrap_or("unknown"),
+            o.epochs,
+            best.map_or("none".into(), |s| format!("{s:.2}"))
+        ),
+    }
+}
+
+fn print_table(s: &Summary) {
+    let min = |x: Option<f64>| x.map_or("—".into(), |v| format!("{:.1}", v / 60.0));
+    println!(
+        "bench solve: {} {} (preset {:?}{}), solved = {}; budget {} min per seed",
+        s.task,
+        s.algo,
+        s.preset,
+        if s.overrides.is_empty() {
+            String::new()
+        } else {
+            format!(", {}", s.overrides.join(" "))
+        },
+        s.definition,
+        s.budget_min
+    );
+    println!(
+        "{:>6} {:>7} {:>9} {:>8} {:>7} {:>10} {:>7}",
+        "seed", "solved", "wall min", "run min", "epoch", "env steps", "check"
+    );
+    for o in s.seeds {
+        println!(
+            "{:>6} {:>7} {:>9.1} {:>8} {:>7} {:>10} {:>7}",
+            o.seed,
+            if o.solved { "yes" } else { "no" },
+            o.wall_s / 60.0,
+            min(o.run_wall_s),
+            o.epochs,
+            o.env_steps,
+            o.check_success.map_or("—".into(), |c| format!("{c:.2}"))
+        );
+    }
+    println!(
+        "{:>6} {:>7} {:>9} {:>8} {:>7} {:>10}",
+        "median",
+        format!("{}/{}", s.solved, s.seeds.len()),
+        min(s.median_wall_s),
+        "",
+        s.median_epochs.map_or("—".into(), |e| format!("{e:.0}")),
+        s.median_env_steps.map_or("—".into(), |e| format!("{e:.0}")),
+    );
+    if let Some(w) = s.worst_wall_s {
+        println!("worst seed: {:.1} min", w / 60.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_unsolved_seed_ranks_above_every_solved_one() {
+        assert_eq!(median_ranked(&[Some(3.0), None, Some(1.0)]), Some(3.0));
+        assert_eq!(median_ranked(&[None, None, Some(1.0)]), None);
+        assert_eq!(median_ranked(&[Some(2.0), Some(4.0)]), Some(3.0));
+        assert_eq!(median_ranked(&[]), None);
+    }
+}
