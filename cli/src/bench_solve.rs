@@ -140,26 +140,16 @@ fn run_seed(
         std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))?;
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut train: Vec<String> = vec![
-        "train".into(),
-        "--task".into(),
-        args.task.to_string(),
-        "--algo".into(),
-        args.algo.to_string(),
-        "--preset".into(),
-        args.preset.to_string(),
-        "--seed".into(),
-        seed.to_string(),
-        // The budget, not the epoch count, ends an unsolved run.
-        "--epochs".into(),
-        "100000".into(),
-        "--out".into(),
-        dir.display().to_string(),
-        "--quiet".into(),
-    ];
-    for o in &args.overrides {
-        train.extend(["--set".into(), o.clone()]);
-    }
+    let run = crate::sweep_cmd::FreshRun {
+        task: args.task,
+        algo: args.algo,
+        preset: args.preset,
+        seed,
+        overrides: &args.overrides,
+    };
+    // The budget, not the epoch count, ends an unsolved run.
+    let mut train = run.train_args("100000", dir);
+    train.push("--quiet".into());
     if let Some(n) = args.actors {
         train.extend(["--actors".into(), n.to_string()]);
     }

@@ -94,6 +94,40 @@ struct Manifest<'a> {
     cells: &'a [Cell],
 }
 
+/// What a fresh `fetchrl train` of one cell trains.
+pub struct FreshRun<'a> {
+    pub task: Task,
+    pub algo: Algo,
+    pub preset: Preset,
+    pub seed: u64,
+    pub overrides: &'a [String],
+}
+
+impl FreshRun<'_> {
+    /// `train` arguments for `epochs` epochs into `dir`.
+    pub fn train_args(&self, epochs: &str, dir: &Path) -> Vec<String> {
+        let mut a: Vec<String> = vec![
+            "train".into(),
+            "--task".into(),
+            self.task.to_string(),
+            "--algo".into(),
+            self.algo.to_string(),
+            "--preset".into(),
+            self.preset.to_string(),
+            "--seed".into(),
+            self.seed.to_string(),
+            "--epochs".into(),
+            epochs.into(),
+            "--out".into(),
+            dir.display().to_string(),
+        ];
+        for o in self.overrides {
+            a.extend(["--set".into(), o.clone()]);
+        }
+        a
+    }
+}
+
 pub fn cell_name(task: Task, algo: Algo, seed: u64) -> String {
     format!("{task}-{algo}-s{seed}")
 }
@@ -265,25 +299,14 @@ impl Sweep {
                 Stage::Train,
             ),
             _ => {
-                let mut a: Vec<String> = vec![
-                    "train".into(),
-                    "--task".into(),
-                    c.task.to_string(),
-                    "--algo".into(),
-                    c.algo.to_string(),
-                    "--preset".into(),
-                    self.args.preset.to_string(),
-                    "--seed".into(),
-                    c.seed.to_string(),
-                    "--epochs".into(),
-                    epochs,
-                    "--out".into(),
-                    dir.display().to_string(),
-                ];
-                for o in &self.args.overrides {
-                    a.extend(["--set".into(), o.clone()]);
-                }
-                (a, Stage::Train)
+                let what = FreshRun {
+                    task: c.task,
+                    algo: c.algo,
+                    preset: self.args.preset,
+                    seed: c.seed,
+                    overrides: &self.args.overrides,
+                };
+                (what.train_args(&epochs, &dir), Stage::Train)
             }
         };
         let mut args = args;
