@@ -30,6 +30,9 @@ struct Args {
     minutes: f64,
     seed: u64,
     out: PathBuf,
+    /// Epochs of each run (default: `minutes` × [`EPOCHS_PER_MINUTE`]); a slower machine needs
+    /// fewer for the faulted run to last about the fault window.
+    epochs: Option<usize>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -37,6 +40,7 @@ fn parse_args() -> Result<Args, String> {
         minutes: 2.0,
         seed: 1,
         out: std::env::temp_dir().join(format!("fetchrl-chaos-{}", std::process::id())),
+        epochs: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -46,9 +50,10 @@ fn parse_args() -> Result<Args, String> {
             "--minutes" => a.minutes = value.parse().map_err(|e| bad(&e))?,
             "--seed" => a.seed = value.parse().map_err(|e| bad(&e))?,
             "--out" => a.out = value.into(),
+            "--epochs" => a.epochs = Some(value.parse().map_err(|e| bad(&e))?),
             _ => {
                 return Err(format!(
-                    "unknown flag {flag} (--minutes M --seed S --out DIR)"
+                    "unknown flag {flag} (--minutes M --seed S --out DIR --epochs N)"
                 ))
             }
         }
@@ -481,7 +486,10 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let epochs = ((args.minutes * EPOCHS_PER_MINUTE).round() as usize).max(10);
+    let epochs = args
+        .epochs
+        .unwrap_or((args.minutes * EPOCHS_PER_MINUTE).round() as usize)
+        .max(10);
     std::fs::create_dir_all(&args.out).expect("output directory");
     eprintln!(
         "chaos: seed {}, {} min of faults, {epochs} epochs; runs in {}",
