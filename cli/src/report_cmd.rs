@@ -527,7 +527,9 @@ pub fn run(args: ReportArgs) -> Result<()> {
     let _ = writeln!(
         md,
         "Runs: {} ({} groups). Test success is over each cell's `eval.json` (deterministic test \
-         episodes after the last epoch); the curves are the per-epoch test episodes.\n",
+         episodes after the last epoch); the curves are the per-epoch test episodes. Solved: \
+         success over 100 deterministic test episodes of one epoch's weights ≥ 0.9 (the \
+         evaluator's check, run on epochs whose own test reaches 0.9).\n",
         runs.len(),
         groups.len()
     );
