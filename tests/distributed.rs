@@ -308,7 +308,8 @@ fn a_second_local_run_takes_a_free_grpc_port_when_the_default_is_taken() {
 fn an_evaluator_started_after_the_last_epoch_scores_every_epoch() {
     let dir = run_dir("late-eval");
     let mut sets = TINY.to_vec();
-    sets.push("epochs=5");
+    // Every epoch wants a solve check (success ≥ 0) until one is done.
+    sets.extend(["epochs=5", "solve.success=0.0", "solve.episodes=6"]);
     write_config(&dir, "reach", "ddpg", &sets);
     let run_id = 0x1a7e_0000_0000_0005u64 ^ u64::from(std::process::id());
     let hex = format!("{run_id:016x}");
@@ -339,6 +340,14 @@ fn an_evaluator_started_after_the_last_epoch_scores_every_epoch() {
         .filter_map(|l| l["epoch"].as_u64())
         .collect();
     assert_eq!(epochs, vec![1, 2, 3, 4, 5], "{}", evaluator.output());
+    // An evaluator behind the learner checks nothing until it has caught up (a check would
+    // put it further behind): only the last epoch has one.
+    let checked: Vec<u64> = metrics(&dir)
+        .iter()
+        .filter(|l| l.get("solve").is_some())
+        .filter_map(|l| l["epoch"].as_u64())
+        .collect();
+    assert_eq!(checked, vec![5]);
     let left = std::fs::read_dir(dir.join("epochs")).map_or(0, |d| d.count());
     assert_eq!(left, 0, "scored epochs leave the spool");
 }

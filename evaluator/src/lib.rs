@@ -18,7 +18,7 @@ use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
 
 mod runlog;
-pub use runlog::{solved_at, tb_dir, RunLog};
+pub use runlog::{tb_dir, RunLog};
 
 /// One line of `metrics.jsonl` (the same for single- and multi-process runs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -312,10 +312,12 @@ pub fn run(
                 &mut scratch,
             );
             let s = record.stats;
-            let solve = opts
-                .solve
-                .wants_check(log.solved_at().is_some(), &r)
-                .then(|| {
+            // A check waits for an evaluator that has caught up: with later epochs waiting it
+            // would fall further behind, and past the spool's bound epochs go unscored. Time to
+            // solve then comes from a later epoch — the evaluator could not have checked sooner.
+            let behind = spool.has_after(epoch as u32);
+            let solve =
+                (!behind && opts.solve.wants_check(log.solved_at().is_some(), &r)).then(|| {
                     let c = opts.solve.check(
                         &mut env,
                         p,

@@ -130,7 +130,7 @@ impl RunLog {
 }
 
 /// The first epoch of `epochs` whose solve check passed.
-pub fn solved_at(epochs: &[EpochMetrics]) -> Option<usize> {
+fn solved_at(epochs: &[EpochMetrics]) -> Option<usize> {
     epochs
         .iter()
         .find(|m| m.solve.is_some_and(|c| c.solved))

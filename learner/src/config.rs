@@ -344,9 +344,9 @@ impl TrainConfig {
                 "transport.max_actors and transport.episode_queue must be positive".into(),
             ));
         }
-        if !(self.solve.success > 0.0 && self.solve.success <= 1.0) {
+        if !(0.0..=1.0).contains(&self.solve.success) {
             return Err(ConfigError::Invalid(format!(
-                "solve.success = {} must be in (0, 1]",
+                "solve.success = {} must be in [0, 1]",
                 self.solve.success
             )));
         }

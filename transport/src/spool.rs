@@ -46,6 +46,11 @@ impl EpochSpool {
         std::fs::read(self.path(epoch)).ok()
     }
 
+    /// Whether an epoch later than `epoch` is waiting (the evaluator is behind).
+    pub fn has_after(&self, epoch: u32) -> bool {
+        self.epochs().last().is_some_and(|&e| e > epoch)
+    }
+
     /// Removes every record up to `epoch` (scored, or superseded by a restarted learner's).
     pub fn done_through(&self, epoch: u32) {
         for e in self.epochs().into_iter().filter(|&e| e <= epoch) {
