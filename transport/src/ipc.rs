@@ -7,10 +7,13 @@
 //! instead of losing the episode — while weights and status overwrite on purpose, since only the
 //! latest value matters, and keep a history of one so a late subscriber gets it at once.
 
+use std::os::unix::fs::PermissionsExt;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 
@@ -60,6 +63,43 @@ pub struct IpcConfig {
     pub weights_bytes: usize,
 }
 
+/// iceoryx2 writes each file of a node (its details, its service and port tags) owner read-write,
+/// and makes it read-only once complete; its listings skip files still read-write as being written.
+const WRITING_MODE: u32 = 0o600;
+const COMPLETE_MODE: u32 = 0o400;
+
+fn node_dir_of(node_id: u128) -> PathBuf {
+    let root = Config::global_config().global.node_dir();
+    PathBuf::from(root.as_str()).join(node_id.to_string())
+}
+
+/// A process killed between creating a node file and completing it (during its `fsync`) leaves
+/// a file iceoryx2's dead-node cleanup never lists, so that node's directory is never empty and
+/// the node is never removed (seen in the chaos soak: an evaluator killed a second after it
+/// started). Nobody else finishes a dead node's file: complete it (tags are empty files; a
+/// partial details file is discarded by the cleanup), so the cleanup that follows sees it.
+fn finish_half_written_files_of_dead_nodes() {
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view.id().value());
+        }
+        CallbackProgression::Continue
+    });
+    for node_id in dead {
+        let Ok(entries) = std::fs::read_dir(node_dir_of(node_id)) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let Ok(meta) = entry.metadata() else { continue };
+            if meta.is_file() && meta.permissions().mode() & 0o777 == WRITING_MODE {
+                let complete = std::fs::Permissions::from_mode(COMPLETE_MODE);
+                let _ = std::fs::set_permissions(entry.path(), complete);
+            }
+        }
+    }
+}
+
 /// The services of one run, through one iceoryx2 node of this process.
 pub struct Ipc {
     node: Node<ipc::Service>,
@@ -82,8 +122,14 @@ impl Ipc {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(ipc("node"))?;
+        finish_half_written_files_of_dead_nodes();
         let _ = node.try_cleanup_dead_nodes();
         Ok(Ipc { node, cfg })
+    }
+
+    /// The directory of this process's node (its details and service and port tags).
+    pub fn node_dir(&self) -> PathBuf {
+        node_dir_of(self.node.id().value())
     }
 
     pub fn config(&self) -> &IpcConfig {

@@ -1,6 +1,9 @@
 //! The iceoryx2 transport inside one process: no episode lost when the learner's queue is full,
 //! last-value weights for late subscribers, and two runs kept apart.
 
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
@@ -178,4 +181,63 @@ fn receive_latest_survives_more_than_one_pending_record() {
         !sub.receive_latest(|_| {}).unwrap(),
         "the older ones were skipped, not left queued"
     );
+}
+
+/// Regression (issue 11): a process SIGKILLed while iceoryx2 was writing one of its node's files
+/// (created owner read-write, made read-only once complete) left a node that no later process's
+/// dead-node cleanup removed, since iceoryx2's listings skip files still being written. The
+/// child reaches that state without timing: it opens a service, puts its service tag back to the
+/// mode of a file being written, and waits to be killed.
+#[test]
+fn a_node_killed_while_writing_its_files_is_cleaned_up() {
+    let run = unique_run() ^ 5;
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args([
+            "node_killed_mid_write_child",
+            "--exact",
+            "--ignored",
+            "--nocapture",
+        ])
+        .env(CHILD_RUN, run.to_string())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = BufReader::new(child.stdout.take().unwrap());
+    let dir = stdout
+        .lines()
+        .map_while(Result::ok)
+        .find_map(|line| line.strip_prefix("node-dir ").map(PathBuf::from))
+        .expect("the child reports its node's directory");
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let _cleaner = Ipc::open("test-cleaner-half-written", cfg(run)).unwrap();
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .map(|d| d.flatten().map(|e| e.file_name()).collect())
+        .unwrap_or_default();
+    assert!(!dir.exists(), "the dead node's directory is left: {left:?}");
+}
+
+const CHILD_RUN: &str = "FETCHRL_TEST_HALF_WRITTEN_RUN";
+
+#[test]
+#[ignore = "the child process of a_node_killed_while_writing_its_files_is_cleaned_up"]
+fn node_killed_mid_write_child() {
+    use std::os::unix::fs::PermissionsExt;
+    let run: u64 = std::env::var(CHILD_RUN).unwrap().parse().unwrap();
+    let ipc = Ipc::open("test-half-written", cfg(run)).unwrap();
+    let _episodes = ipc.episode_receiver().unwrap();
+    let dir = ipc.node_dir();
+    let mut tags = 0;
+    for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+        if entry.file_name().to_string_lossy().ends_with("service_tag") {
+            std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600)).unwrap();
+            tags += 1;
+        }
+    }
+    assert!(tags > 0, "a service tag in {dir:?}");
+    println!("node-dir {}", dir.display());
+    loop {
+        std::thread::sleep(Duration::from_secs(3600));
+    }
 }
