@@ -5,5 +5,5 @@ pub mod process;
 pub mod rollout;
 pub mod weights;
 
-pub use process::{run, ActorError, ActorOptions, ActorReport};
-pub use rollout::{eval_seed, run_episode, run_episode_observed};
+pub use process::{run, ActorError, ActorOptions, ActorReport, ActorTimes};
+pub use rollout::{eval_seed, run_episode, run_episode_observed, EpisodeTimes};

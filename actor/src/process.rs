@@ -2,7 +2,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use agents::ActMode;
 use fetch_env::{Assets, FetchEnv, RewardType, Task, MAX_EPISODE_STEPS};
@@ -12,7 +12,7 @@ use replay::{EpisodeShape, Normalizers, ReplayConfig};
 use transport::wire::{EpisodeRecord, WeightsRecord};
 use transport::{ActorLink, TransportError};
 
-use crate::rollout::run_episode;
+use crate::rollout::{run_episode, EpisodeTimes};
 use crate::weights::{apply, policy_from};
 
 /// What an actor needs to know about its run.
@@ -56,6 +56,25 @@ pub struct ActorReport {
     pub weight_version: u64,
     /// True when the learner said the run is over (as opposed to a termination signal).
     pub run_finished: bool,
+    /// The learner's epochs when this actor took up its first weights and its last.
+    pub first_epoch: u32,
+    pub last_epoch: u32,
+    pub times: ActorTimes,
+}
+
+/// Where an actor's time went over its life (`fetchrl profile`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ActorTimes {
+    /// Waiting for the learner's first weights.
+    pub first_weights: Duration,
+    /// The environments' steps and the policy's forward passes.
+    pub episodes: EpisodeTimes,
+    /// Encoding episodes and handing them to the link, waiting for room in the learner's queue
+    /// included.
+    pub sending: Duration,
+    /// Taking up new weights between episodes.
+    pub weights: Duration,
+    pub total: Duration,
 }
 
 /// Runs until `shutdown` is set or the learner's weights say stop.
@@ -76,6 +95,7 @@ pub fn run(
         .collect::<Result<_, _>>()?;
 
     // The first weights, however long the learner takes to start.
+    let born = Instant::now();
     let mut record = WeightsRecord::default();
     let mut report = ActorReport::default();
     let mut have = false;
@@ -98,8 +118,12 @@ pub fn run(
     let mut version = record.version;
     report.weight_updates = 1;
     report.weight_version = version;
+    report.first_epoch = record.epoch;
+    report.last_epoch = record.epoch;
+    report.times.first_weights = born.elapsed();
     if record.stop {
         report.run_finished = true;
+        report.times.total = born.elapsed();
         return Ok(report);
     }
 
@@ -127,7 +151,9 @@ pub fn run(
                 seed,
                 ActMode::Explore,
                 &mut out.episode,
+                &mut report.times.episodes,
             );
+            let sending = Instant::now();
             out.seed = seed;
             out.weight_version = version;
             out.sequence = report.episodes;
@@ -140,6 +166,8 @@ pub fn run(
                 }
                 Err(e) => return Err(e.into()),
             }
+            let polling = Instant::now();
+            report.times.sending += polling - sending;
             // New weights are picked up between episodes.
             let mut stop = false;
             let mut bad = None;
@@ -150,6 +178,7 @@ pub fn run(
                         Ok(()) => {
                             version = record.version;
                             report.weight_updates += 1;
+                            report.last_epoch = record.epoch;
                         }
                         Err(e) => bad = Some(e),
                     }
@@ -163,6 +192,7 @@ pub fn run(
                 // A corrupt record is skipped: the next broadcast replaces it.
                 Err(e) => refuse(&mut report, &e),
             })?;
+            report.times.weights += polling.elapsed();
             if let Some(e) = bad {
                 return Err(ActorError::Weights(e));
             }
@@ -174,6 +204,7 @@ pub fn run(
     }
     report.throttled_ms = link.throttled_ms();
     report.weight_version = version;
+    report.times.total = born.elapsed();
     Ok(report)
 }
 

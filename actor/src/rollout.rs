@@ -1,13 +1,24 @@
 //! Running episodes with a policy: the one loop shared by actors, the evaluator and the
 //! single-process trainer.
 
+use std::time::{Duration, Instant};
+
 use agents::{ActMode, Policy};
 use fetch_env::{FetchEnv, GoalEnv, MAX_EPISODE_STEPS};
 use rand_pcg::Pcg64;
 use replay::{Episode, Normalizers};
 
-/// Runs one episode of `env` with `policy` from `seed`, recording it into `episode`; returns the
-/// final achieved-to-desired distance. Allocates nothing once `episode` has grown to size.
+/// Where an episode's time went: the environment (reset and steps) and the policy's forward
+/// passes (normalising included). Summed over episodes by the caller.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EpisodeTimes {
+    pub stepping: Duration,
+    pub inference: Duration,
+}
+
+/// Runs one episode of `env` with `policy` from `seed`, recording it into `episode` and adding
+/// its times to `times`; returns the final achieved-to-desired distance. Allocates nothing once
+/// `episode` has grown to size.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode(
     env: &mut FetchEnv,
@@ -18,8 +29,9 @@ pub fn run_episode(
     seed: u64,
     mode: ActMode,
     episode: &mut Episode,
+    times: &mut EpisodeTimes,
 ) -> f64 {
-    run_episode_observed(
+    rollout(
         env,
         policy,
         norm,
@@ -28,6 +40,7 @@ pub fn run_episode(
         seed,
         mode,
         episode,
+        times,
         &mut |_, _| {},
     )
 }
@@ -46,8 +59,29 @@ pub fn run_episode_observed(
     episode: &mut Episode,
     observe: &mut dyn FnMut(&mut FetchEnv, bool),
 ) -> f64 {
+    let mut times = EpisodeTimes::default();
+    rollout(
+        env, policy, norm, input, rng, seed, mode, episode, &mut times, observe,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rollout(
+    env: &mut FetchEnv,
+    policy: &mut Policy,
+    norm: &Normalizers,
+    input: &mut [f32],
+    rng: &mut Pcg64,
+    seed: u64,
+    mode: ActMode,
+    episode: &mut Episode,
+    times: &mut EpisodeTimes,
+    observe: &mut dyn FnMut(&mut FetchEnv, bool),
+) -> f64 {
     episode.clear();
+    let started = Instant::now();
     let mut obs = env.reset(Some(seed));
+    times.stepping += started.elapsed();
     observe(env, false);
     let goal = obs.desired_goal.map(|x| x as f32);
     let mut o32 = [0.0f32; fetch_env::MAX_OBS_DIM];
@@ -62,9 +96,14 @@ pub fn run_episode_observed(
             .achieved
             .extend(obs.achieved_goal.iter().map(|&x| x as f32));
         episode.desired.extend_from_slice(&goal);
+        let acting = Instant::now();
         norm.input(&o32[..dim], &goal, input);
         policy.act(input, mode, rng, &mut action);
+        let stepping = Instant::now();
         let step = env.step_f32(action);
+        let stepped = Instant::now();
+        times.inference += stepping - acting;
+        times.stepping += stepped - stepping;
         observe(env, step.is_success);
         episode.actions.extend_from_slice(&action);
         episode

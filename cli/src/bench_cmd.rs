@@ -628,6 +628,7 @@ fn transport_fixture() -> Result<TransportFixture> {
         1,
         agents::ActMode::Explore,
         &mut rec.episode,
+        &mut actor::EpisodeTimes::default(),
     );
     let mut episode = Vec::new();
     rec.encode(Task::Push, &shape, &mut episode);

@@ -12,6 +12,7 @@ mod dev_cmd;
 mod env_cmd;
 mod launch;
 mod plot_cmd;
+mod profile_cmd;
 mod report_cmd;
 mod roles_cmd;
 mod status_cmd;
@@ -55,6 +56,8 @@ enum Command {
     Sweep(sweep_cmd::SweepArgs),
     /// The study's figures and tables from runs (a sweep's directory), beside the study's numbers.
     Report(report_cmd::ReportArgs),
+    /// Where a finished run's time went: seconds per epoch of each process's phases.
+    Profile(profile_cmd::ProfileArgs),
     /// Benchmarks of the learning engine.
     Bench {
         #[command(subcommand)]
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Plot(args) => plot_cmd::run(args),
         Command::Sweep(args) => sweep_cmd::run(args),
         Command::Report(args) => report_cmd::run(args),
+        Command::Profile(args) => profile_cmd::run(args),
         Command::Learner(args) => roles_cmd::learner(args),
         Command::Status(args) => status_cmd::run(args),
         Command::Actor(args) => roles_cmd::actor(args),

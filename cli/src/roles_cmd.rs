@@ -166,6 +166,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         cfg.task, cfg.agent.algo, cfg.epochs
     );
     let report = serve(core, &opts, shutdown)?;
+    crate::profile_cmd::learner_life(&report).record(dir);
     eprintln!(
         "learner: done after {} episodes, {} updates; {} episodes refused, {} dropped; last success {}",
         report.episodes,
@@ -275,6 +276,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     };
     eprintln!("actor {actor_id}: over {}", link.name());
     let report = actor::run(link.as_mut(), &opts, &assets, shutdown)?;
+    crate::profile_cmd::actor_life(&format!("actor-{actor_id}"), &report).record(&args.run.run_dir);
     let extra = link.describe();
     if !extra.is_empty() {
         eprintln!("actor {actor_id}: {} link: {extra}", link.name());
@@ -309,9 +311,12 @@ pub fn evaluator(args: EvaluatorArgs) -> Result<()> {
         replay: cfg.replay.clone(),
         solve: cfg.solve.rule(),
     };
-    let epochs = evaluator::run(&opts, &assets, shutdown)?;
+    let report = evaluator::run(&opts, &assets, shutdown)?;
+    crate::profile_cmd::evaluator_life(&report).record(&args.run.run_dir);
     eprintln!(
-        "evaluator: evaluated {epochs} epochs into {}",
+        "evaluator: evaluated to epoch {} ({} scored by this process) into {}",
+        report.last_epoch,
+        report.scored,
         Path::new(&args.run.run_dir).join("metrics.jsonl").display()
     );
     Ok(())

@@ -151,6 +151,7 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
                 "best_epoch": best.map(|m| m.epoch),
                 "solved_epoch": solved.map(|m| m.epoch),
                 "wall_s": took.as_secs_f64(),
+                "profile": crate::profile_cmd::read(run).ok(),
             })
         );
         return Ok(());
@@ -183,7 +184,12 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
         ),
         None => eprintln!("  not solved (100 test episodes of one epoch at ≥ 0.9) yet"),
     }
-    eprintln!("  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, logs)");
+    if let Ok(profile) = crate::profile_cmd::read(run) {
+        eprint!("{}", crate::profile_cmd::table(&profile));
+    }
+    eprintln!(
+        "  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, profile/, logs)"
+    );
     eprintln!("next:");
     eprintln!(
         "  fetchrl eval --checkpoint {r} --episodes 100        # success over 100 new episodes"
@@ -259,6 +265,7 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         cfg.updates_per_episode, cfg.agent.threads, run.display()
     );
     let mut last_success = f64::NAN;
+    let born = std::time::Instant::now();
     // The last checkpoint written, and the error of the last attempt if it failed.
     let mut saved: (Option<usize>, Option<learner::Error>) = (None, None);
     while trainer.counters().epoch < cfg.epochs {
@@ -312,6 +319,8 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    let epochs = (first, trainer.counters().epoch);
+    crate::profile_cmd::trainer_life(epochs, born.elapsed(), &trainer.times()).record(run);
     if let Some(e) = saved.1 {
         anyhow::bail!("the last checkpoint could not be written: {e}");
     }

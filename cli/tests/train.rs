@@ -55,6 +55,7 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     );
     let m = metrics(&dir);
     assert_eq!(m.len(), 2);
+    assert_profile(&dir, 1, 2);
     let last = &m[1];
     for key in [
         "epoch",
@@ -102,7 +103,58 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     assert_eq!(m[2]["epoch"], 3);
     assert_eq!(m[2]["updates"], 2400);
     assert_solve_checks(&m);
+    assert_profile(&dir, 2, 3);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `fetchrl profile` of a run whose processes each lived `lives` times over `epochs` epochs: the
+/// learner, the evaluator and an actor, each life's phases adding up to its wall time, the time
+/// going where the work was (updates, env steps, test episodes).
+fn assert_profile(dir: &Path, lives: u64, epochs: u64) {
+    let out = fetchrl(&["profile", dir.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let profile: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = profile
+        .iter()
+        .map(|p| p["process"].as_str().unwrap())
+        .collect();
+    assert_eq!(names.first(), Some(&"learner"), "{names:?}");
+    assert_eq!(names.last(), Some(&"evaluator"), "{names:?}");
+    assert!(names.iter().any(|n| n.starts_with("actor-")), "{names:?}");
+    let phase = |p: &serde_json::Value, name: &str| {
+        p["per_epoch"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|q| q["name"].as_str().unwrap().starts_with(name))
+            .map(|q| q["seconds"].as_f64().unwrap())
+            .unwrap_or_else(|| panic!("{} has no phase {name}: {p}", p["process"]))
+    };
+    for p in &profile {
+        assert_eq!(p["lives"], lives, "{p}");
+        if p["process"] != "learner" && p["process"] != "evaluator" {
+            continue; // an actor's epochs are those of the weights it took up
+        }
+        assert_eq!(p["epochs"], epochs, "{p}");
+        let sum: f64 = p["per_epoch"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|q| q["seconds"].as_f64().unwrap())
+            .sum();
+        let wall = p["wall_s"].as_f64().unwrap() / epochs as f64;
+        assert!(
+            (sum - wall).abs() <= 0.01 * wall + 1e-3,
+            "phases add up to the wall time: {sum} vs {wall}: {p}"
+        );
+    }
+    assert!(phase(&profile[0], "updates") > 0.0);
+    assert!(phase(&profile[1], "env stepping") > 0.0);
+    assert!(phase(profile.last().unwrap(), "test episodes") > 0.0);
 }
 
 /// The solve checks of a run: on every epoch whose own test reached 0.9 until one passes, none

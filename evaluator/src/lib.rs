@@ -232,13 +232,45 @@ pub enum EvaluatorError {
     },
 }
 
-/// Evaluates every epoch's weights as they arrive; returns the epochs evaluated once the learner
-/// says stop (or on `shutdown`).
+/// Where the evaluator's time went over its life (`fetchrl profile`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EvaluatorTimes {
+    /// Each epoch's test episodes.
+    pub testing: Duration,
+    /// The longer checks behind "solved".
+    pub solve_checks: Duration,
+    /// Waiting for the next epoch's weights.
+    pub waiting: Duration,
+    pub total: Duration,
+}
+
+/// What an evaluator did: the last epoch in `metrics.jsonl` when it started and when it ended,
+/// and the epochs this process scored.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EvaluatorReport {
+    pub first_epoch: usize,
+    pub last_epoch: usize,
+    pub scored: usize,
+    pub times: EvaluatorTimes,
+}
+
+/// Evaluates every epoch's weights as they arrive, until the learner says stop (or `shutdown`).
 pub fn run(
     opts: &EvaluatorOptions,
     assets: &Assets,
     shutdown: Arc<AtomicBool>,
-) -> Result<usize, EvaluatorError> {
+) -> Result<EvaluatorReport, EvaluatorError> {
+    let born = Instant::now();
+    let mut report = EvaluatorReport::default();
+    let ended = |evaluated: usize, mut report: EvaluatorReport| {
+        report.last_epoch = evaluated;
+        report.times.total = born.elapsed();
+        report.times.waiting = report
+            .times
+            .total
+            .saturating_sub(report.times.testing + report.times.solve_checks);
+        report
+    };
     let shape = EpisodeShape {
         steps: fetch_env::MAX_EPISODE_STEPS,
         obs_dim: opts.task.obs_dim(),
@@ -266,11 +298,12 @@ pub fn run(
     // Epochs already in metrics.jsonl (a restarted evaluator, a resumed run) are not evaluated
     // again, and a stop for one of them ends this evaluator too.
     let mut evaluated = log.last_epoch();
+    report.first_epoch = evaluated;
     let spool = transport::EpochSpool::new(&opts.run_dir);
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {
-            return log.retry().map(|()| evaluated).map_err(io);
+            return log.retry().map(|()| ended(evaluated, report)).map_err(io);
         }
         // The next epoch from the spool when the learner kept it there, else every queued
         // epoch-end record, oldest first.
@@ -302,6 +335,7 @@ pub fn run(
             };
             apply(&record, p, &mut norm).map_err(EvaluatorError::Weights)?;
             let epoch = record.epoch as usize;
+            let testing = Instant::now();
             let r = evaluate(
                 &mut env,
                 p,
@@ -311,6 +345,8 @@ pub fn run(
                 opts.episodes,
                 &mut scratch,
             );
+            report.times.testing += testing.elapsed();
+            let checking = Instant::now();
             let s = record.stats;
             // A check waits for an evaluator that has caught up: with later epochs waiting it
             // would fall further behind, and past the spool's bound epochs go unscored. Time to
@@ -331,6 +367,8 @@ pub fn run(
                     opts.solve
                         .outcome(c, s.wall_s + received.elapsed().as_secs_f64())
                 });
+            report.times.solve_checks += checking.elapsed();
+            report.scored += 1;
             let line = EpochMetrics {
                 epoch,
                 success_rate: r.success_rate,
@@ -371,7 +409,7 @@ pub fn run(
                 spool.done_through(epoch as u32);
             }
             if record.stop {
-                return log.retry().map(|()| evaluated).map_err(io);
+                return log.retry().map(|()| ended(evaluated, report)).map_err(io);
             }
             continue;
         }
@@ -382,7 +420,7 @@ pub fn run(
                 latest.decode_into(b).is_ok() && latest.stop && latest.epoch as usize <= evaluated
         })?;
         if stop {
-            return log.retry().map(|()| evaluated).map_err(io);
+            return log.retry().map(|()| ended(evaluated, report)).map_err(io);
         }
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -10,9 +10,9 @@ pub mod serve;
 mod trainer;
 
 pub use crate::core::{shape_of, Counters, EpochLosses, LearnerCore};
-pub use actor::{eval_seed, run_episode};
+pub use actor::{eval_seed, run_episode, EpisodeTimes};
 pub use config::{GrpcConfig, Preset, TrainConfig, TransportConfig};
-pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer};
+pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer, TrainerTimes};
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

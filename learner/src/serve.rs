@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use actor::weights::algo_code;
 use transport::wire::{EpochStats, WeightsRecord};
@@ -66,6 +66,27 @@ pub struct ServeReport {
     /// The epoch of the last checkpoint written, and whether the last attempt failed.
     pub last_checkpoint_epoch: Option<usize>,
     pub last_checkpoint_failed: bool,
+    /// The epochs this learner started from (a restarted or resumed learner starts past 0) and
+    /// ended at.
+    pub first_epoch: usize,
+    pub last_epoch: usize,
+    pub times: LearnerTimes,
+}
+
+/// Where the learner's time went over its life (`fetchrl profile`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LearnerTimes {
+    /// Gradient updates (sampling the replay batch included).
+    pub updates: Duration,
+    /// Taking episodes from the actors and storing them with HER.
+    pub ingest: Duration,
+    /// Broadcasting weights, publishing status, taking evaluations, checkpoints.
+    pub housekeeping: Duration,
+    /// No update owed and no episode waiting: waiting for the actors.
+    pub idle: Duration,
+    /// After the last epoch: waiting for the evaluator's verdict, saying goodbye.
+    pub closing: Duration,
+    pub total: Duration,
 }
 
 /// Saves a checkpoint. A failure (a full disk) leaves the previous one intact: it is said and
@@ -204,22 +225,33 @@ pub fn serve(
     let finished_before = epoch >= s.cfg.epochs;
     s.publish(epoch as u32, finished_before)?;
     let mut done = finished_before;
+    let born = Instant::now();
+    let mut times = LearnerTimes::default();
     while !done && !s.stopping && !shutdown.load(Ordering::Relaxed) {
         // Updates owed come first; episodes wait in their queues meanwhile (the rate limit).
+        let started = Instant::now();
         let busy = if s.core.updates_owed() > 0 {
             s.update()?;
+            times.updates += started.elapsed();
             true
         } else if let Some(arrival) = s.take_episode()? {
             done = s.ingest(arrival)?;
+            times.ingest += started.elapsed();
             true
         } else {
             false
         };
+        let ticking = Instant::now();
         s.tick()?;
+        times.housekeeping += ticking.elapsed();
         if !busy {
+            let sleeping = Instant::now();
             std::thread::sleep(Duration::from_micros(200));
+            // Looking for an episode that was not there counts as waiting too.
+            times.idle += (ticking - started) + sleeping.elapsed();
         }
     }
+    let closing = Instant::now();
     let mut after_end = 0;
     if done && !finished_before {
         // The evaluator's verdict on the last epoch, for the report and status.
@@ -232,7 +264,14 @@ pub fn serve(
     if after_end > 0 {
         eprintln!("learner: {after_end} episodes arrived after the run ended (not stored)");
     }
-    Ok(s.finish())
+    times.closing = closing.elapsed();
+    times.total = born.elapsed();
+    let last_epoch = s.core.counters().epoch;
+    let mut report = s.finish();
+    report.first_epoch = epoch;
+    report.last_epoch = last_epoch;
+    report.times = times;
+    Ok(report)
 }
 
 /// Starts the gRPC server when configured; writes the bound address to `run_dir/grpc.addr`.

@@ -2,9 +2,9 @@
 //! update, repeat; test deterministically at the end of every epoch. Everything lives in one
 //! process, so a checkpoint of [`Trainer`] resumes the run exactly.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use actor::run_episode;
+use actor::{run_episode, EpisodeTimes};
 use agents::{ActMode, Policy};
 pub use evaluator::{evaluate, EpochMetrics, EvalResult};
 use fetch_env::{Assets, EnvError, FetchEnv};
@@ -22,6 +22,19 @@ pub struct Trainer {
     input: Vec<f32>,
     /// A solve check has passed (no more checks).
     solved: bool,
+    times: TrainerTimes,
+}
+
+/// Where the single-process trainer's time went (`fetchrl profile`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TrainerTimes {
+    /// The environment's steps and the policy's forward passes.
+    pub episodes: EpisodeTimes,
+    /// Storing episodes with HER and updating the normalisers.
+    pub ingest: Duration,
+    pub updates: Duration,
+    /// The deterministic test episodes of every epoch, solve checks included.
+    pub testing: Duration,
 }
 
 impl Trainer {
@@ -36,6 +49,7 @@ impl Trainer {
             env,
             policy,
             solved: false,
+            times: TrainerTimes::default(),
         })
     }
 
@@ -46,6 +60,10 @@ impl Trainer {
 
     pub fn config(&self) -> &TrainConfig {
         &self.core.cfg
+    }
+    /// Where this process's epochs went so far (a resumed run counts from the resume).
+    pub fn times(&self) -> TrainerTimes {
+        self.times
     }
     pub fn counters(&self) -> Counters {
         self.core.counters
@@ -85,20 +103,27 @@ impl Trainer {
                 seed,
                 ActMode::Explore,
                 &mut self.episode,
+                &mut self.times.episodes,
             );
+            let ingesting = Instant::now();
             self.core
                 .ingest(&self.episode)
                 .map_err(crate::Error::Episode)?;
+            let updating = Instant::now();
             while self.core.updates_owed() > 0 {
                 self.core.update();
             }
+            self.times.ingest += updating - ingesting;
+            self.times.updates += updating.elapsed();
             // The next episode acts with the newest weights.
             self.sync_policy();
             progress(i + 1, per_epoch);
         }
         let epoch = self.core.counters.epoch + 1;
+        let testing = Instant::now();
         let eval = self.evaluate(epoch, self.core.cfg.eval_episodes);
         let solve = self.solve_check(epoch, &eval);
+        self.times.testing += testing.elapsed();
         let losses = self.core.take_epoch_losses();
         let c = &mut self.core.counters;
         c.epoch = epoch;
