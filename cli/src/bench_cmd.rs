@@ -132,23 +132,54 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-/// Measured fp32 FMA peak in GFLOP/s of `threads` cores running independent AVX-512 FMA chains at
-/// once (so shared cores or a shared power budget show up).
+/// Measured fp32 FMA peak in GFLOP/s of `threads` cores running independent FMA chains at once
+/// (so shared cores or a shared power budget show up), with the widest FMA the CPU has: AVX-512,
+/// else AVX2 (whose 256-bit FMAs some cores, AMD's Zen 1 among them, split in two).
 pub fn fma_peak_gflops(threads: usize) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            let per: Vec<f64> = std::thread::scope(|s| {
-                let hs: Vec<_> = (0..threads)
-                    // SAFETY: the CPU supports AVX-512F (checked above).
-                    .map(|_| s.spawn(|| unsafe { fma_peak_avx512() }))
-                    .collect();
-                hs.into_iter().map(|h| h.join().unwrap_or(0.0)).collect()
-            });
-            return Some(per.iter().sum());
+        let peak: fn() -> f64 = if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked here).
+            || unsafe { fma_peak_avx512() }
+        } else if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked here).
+            || unsafe { fma_peak_avx2() }
+        } else {
+            return None;
+        };
+        let per: Vec<f64> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..threads).map(|_| s.spawn(peak)).collect();
+            hs.into_iter().map(|h| h.join().unwrap_or(0.0)).collect()
+        });
+        return Some(per.iter().sum());
+    }
+    #[allow(unreachable_code)]
+    None
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_peak_avx2() -> f64 {
+    use std::arch::x86_64::*;
+    const CHAINS: usize = 10;
+    let iters = 20_000_000usize / CHAINS;
+    let mut acc = [_mm256_set1_ps(0.0); CHAINS];
+    let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+    let t0 = Instant::now();
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm256_fmadd_ps(*a, x, y);
         }
     }
-    None
+    let secs = t0.elapsed().as_secs_f64();
+    let mut lanes = [0.0f32; 8];
+    for a in acc {
+        _mm256_storeu_ps(lanes.as_mut_ptr(), a);
+        std::hint::black_box(lanes);
+    }
+    (iters * CHAINS * 8 * 2) as f64 / secs / 1e9
 }
 
 #[cfg(target_arch = "x86_64")]
