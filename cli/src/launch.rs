@@ -152,8 +152,9 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         roles.push(spawn(&format!("actor-{i}"), &a, &logs)?);
     }
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s)) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
-        cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads, run.display(), logs.display()
+        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
+        cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads,
+        crate::train_cmd::products(cfg.agent.matmul), run.display(), logs.display()
     );
 
     let ipc =

@@ -117,6 +117,16 @@ pub fn train(args: TrainArgs) -> Result<()> {
     summarise(&run, started.elapsed(), args.json)
 }
 
+/// What the learner's matrix products run as here, in words: `bf16` asks for AMX, which a CPU
+/// without it replaces with f32.
+pub fn products(asked: mlp::Matmul) -> &'static str {
+    match (asked, asked.effective()) {
+        (mlp::Matmul::Bf16, mlp::Matmul::Bf16) => "bf16 products on AMX",
+        (mlp::Matmul::Bf16, _) => "f32 products: bf16 asked, but this CPU has no AMX",
+        _ => "f32 products",
+    }
+}
+
 /// The epochs in a run's `metrics.jsonl` (none when it is missing); a line that does not parse
 /// is skipped.
 pub fn metrics_of(run: &Path) -> Vec<learner::EpochMetrics> {
@@ -260,9 +270,9 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
             .progress_chars("=> "),
     );
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s) → {}",
+        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s), {} → {}",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.episodes_per_epoch,
-        cfg.updates_per_episode, cfg.agent.threads, run.display()
+        cfg.updates_per_episode, cfg.agent.threads, products(cfg.agent.matmul), run.display()
     );
     let mut last_success = f64::NAN;
     let born = std::time::Instant::now();
