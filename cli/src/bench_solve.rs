@@ -62,6 +62,9 @@ pub struct SeedOutcome {
     /// Why it is not solved (budget, run ended, run failed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub why_not: Option<String>,
+    /// Where the run's time went (`fetchrl profile`), once its processes had stopped.
+    #[serde(default)]
+    pub profile: Vec<crate::profile_cmd::ProcessProfile>,
 }
 
 /// The bench's result (`OUT/solve.json`, or `--json`).
@@ -186,7 +189,8 @@ fn run_seed(
     };
     let wall_s = started.elapsed().as_secs_f64();
     stop(&mut child);
-    let outcome = outcome_of(seed, wall_s, &crate::train_cmd::metrics_of(dir), why_not);
+    let mut outcome = outcome_of(seed, wall_s, &crate::train_cmd::metrics_of(dir), why_not);
+    outcome.profile = crate::profile_cmd::read(dir).unwrap_or_default();
     let text = serde_json::to_string_pretty(&outcome)?;
     std::fs::write(dir.join("solve.json"), format!("{text}\n"))
         .with_context(|| format!("writing {}", dir.join("solve.json").display()))?;
@@ -226,6 +230,7 @@ fn outcome_of(
         check_success: check.map(|c| c.success_rate),
         check_episodes: check.map(|c| c.episodes),
         why_not: if passed.is_some() { None } else { why_not },
+        profile: Vec::new(),
     }
 }
 
@@ -334,6 +339,13 @@ fn print_table(s: &Summary) {
     );
     if let Some(w) = s.worst_wall_s {
         println!("worst seed: {:.1} min", w / 60.0);
+    }
+    for o in s.seeds.iter().filter(|o| !o.profile.is_empty()) {
+        println!(
+            "seed {}: {}",
+            o.seed,
+            crate::profile_cmd::headline(&o.profile)
+        );
     }
 }
 

@@ -93,7 +93,7 @@ fn profile_dir(run: &Path) -> PathBuf {
 }
 
 /// A process's lives summed: seconds per epoch of each phase.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessProfile {
     pub process: String,
     pub lives: usize,
@@ -191,6 +191,25 @@ pub fn table(profiles: &[ProcessProfile]) -> String {
         }
     }
     out
+}
+
+/// One line: each process's largest phase per epoch ("learner: updates 44.9 s of 46.7 s; …").
+pub fn headline(profiles: &[ProcessProfile]) -> String {
+    let parts: Vec<String> = profiles
+        .iter()
+        .filter_map(|p| {
+            let top = p
+                .per_epoch
+                .iter()
+                .max_by(|a, b| a.seconds.total_cmp(&b.seconds))?;
+            let total: f64 = p.per_epoch.iter().map(|q| q.seconds).sum();
+            Some(format!(
+                "{}: {} {:.1} s of {:.1} s",
+                p.process, top.name, top.seconds, total
+            ))
+        })
+        .collect();
+    format!("per epoch, {}", parts.join("; "))
 }
 
 pub fn run(args: ProfileArgs) -> Result<()> {

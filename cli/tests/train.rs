@@ -255,6 +255,15 @@ fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again
     assert!(seed["wall_s"].as_f64().unwrap() >= seed["run_wall_s"].as_f64().unwrap());
     assert_eq!(s["median_wall_s"], seed["wall_s"]);
     assert_solve_checks(&m);
+    // Its processes were stopped, not killed: each wrote where its time went.
+    let profiled: Vec<&str> = seed["profile"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["process"].as_str().unwrap())
+        .collect();
+    assert_eq!(profiled.first(), Some(&"learner"), "{seed}");
+    assert_eq!(profiled.last(), Some(&"evaluator"), "{seed}");
 
     let again = fetchrl(&args);
     assert!(again.status.success());
