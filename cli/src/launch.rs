@@ -97,9 +97,11 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
             (cfg, run.clone(), true)
         }
         None => {
-            // The learner gets the cores the actors leave (one at least): on 2 cores, 1 actor and
-            // a 1-thread learner, not 3 busy threads on 2 cores.
-            let threads = cores().saturating_sub(actors).max(1);
+            // The learner gets the cores the actors leave plus one it shares with them: actors
+            // spend most of an epoch waiting for room in the learner's queue (the replay ratio
+            // holds them back), so on 2 cores with 1 actor a 2-thread learner gives 1.3× (paper)
+            // and 1.4× (fast) shorter Push epochs than 1 thread (results/benchmarks/profile.md).
+            let threads = (cores() + 1).saturating_sub(actors).clamp(1, cores());
             let cfg = prepare_run(&args.spec, &args.out, threads)?;
             (cfg, args.out.clone(), false)
         }

@@ -216,7 +216,7 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
 /// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
-/// for a learner alone; the cores the actors leave when they share the host).
+/// for a learner alone; when actors share the host, the cores they leave and one more).
 pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
     // FETCHRL_SET (compose, Kubernetes) first, split on whitespace, then the command line's.
     let env = std::env::var("FETCHRL_SET").unwrap_or_default();
