@@ -31,7 +31,7 @@ pub fn run_episode(
     episode: &mut Episode,
     times: &mut EpisodeTimes,
 ) -> f64 {
-    rollout(
+    run_episode_observed(
         env,
         policy,
         norm,
@@ -49,24 +49,6 @@ pub fn run_episode(
 /// step, e.g. to render frames.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode_observed(
-    env: &mut FetchEnv,
-    policy: &mut Policy,
-    norm: &Normalizers,
-    input: &mut [f32],
-    rng: &mut Pcg64,
-    seed: u64,
-    mode: ActMode,
-    episode: &mut Episode,
-    observe: &mut dyn FnMut(&mut FetchEnv, bool),
-) -> f64 {
-    let mut times = EpisodeTimes::default();
-    rollout(
-        env, policy, norm, input, rng, seed, mode, episode, &mut times, observe,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-fn rollout(
     env: &mut FetchEnv,
     policy: &mut Policy,
     norm: &Normalizers,

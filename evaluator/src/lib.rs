@@ -194,6 +194,7 @@ fn evaluate_episodes(
             eval_seed(epoch, i),
             ActMode::Deterministic,
             scratch,
+            &mut actor::EpisodeTimes::default(),
             &mut |env, success| observe(env, i, success),
         );
         successes += usize::from(scratch.final_success());
