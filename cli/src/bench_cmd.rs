@@ -286,7 +286,17 @@ fn learner(
     if let Some(h) = hidden {
         cfg.hidden = h;
     }
+    let kernel = mlp::f32_kernel();
     let mut agent = Agent::new(cfg.clone(), 0)?;
+    // Where f32 products run on our AVX-512 kernel, the same update on matrixmultiply beside it.
+    let mut agent_mm = (kernel != "matrixmultiply")
+        .then(|| {
+            mlp::set_avx512_f32(false);
+            let a = Agent::new(cfg.clone(), 0);
+            mlp::set_avx512_f32(true);
+            a
+        })
+        .transpose()?;
     // The same update with AMX bf16 products, where this CPU has them, timed alongside.
     let mut agent_bf16 = (Matmul::Bf16.effective() == Matmul::Bf16)
         .then(|| {
@@ -302,13 +312,25 @@ fn learner(
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
     let data = RandomBatch::new(&mut rng, batch, cfg.input_dim, cfg.action_dim);
     ours_round(&mut agent, &data, 20.min(updates));
+    if let Some(a) = agent_mm.as_mut() {
+        ours_round(a, &data, 20.min(updates));
+    }
     if let Some(a) = agent_bf16.as_mut() {
         ours_round(a, &data, 20.min(updates));
     }
-    let (mut ours, mut eager, mut fused, mut bf16, mut torch_bf16) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut ours, mut mm, mut eager, mut fused, mut bf16, mut torch_bf16) = (
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+    );
     for _ in 0..rounds {
         ours.push(ours_round(&mut agent, &data, updates));
+        if let Some(a) = agent_mm.as_mut() {
+            mm.push(ours_round(a, &data, updates));
+        }
         if let Some(a) = agent_bf16.as_mut() {
             bf16.push(ours_round(a, &data, updates));
         }
@@ -323,6 +345,7 @@ fn learner(
     let ms = median(ours);
     let gflops = agent.update_flops() as f64 / (ms * 1e-3) / 1e9;
     let peak = fma_peak_gflops(threads);
+    let mm_ms = (!mm.is_empty()).then(|| median(mm));
     let torch_eager = (!eager.is_empty()).then(|| median(eager));
     let torch_fused = (!fused.is_empty()).then(|| median(fused));
     let bf16_ms = (!bf16.is_empty()).then(|| median(bf16));
@@ -333,6 +356,9 @@ fn learner(
         "batch": batch,
         "hidden": cfg.hidden,
         "ms_per_update": ms,
+        "f32_kernel": kernel,
+        "matrixmultiply_ms_per_update": mm_ms,
+        "speedup_vs_matrixmultiply": mm_ms.map(|t| t / ms),
         "gflops": gflops,
         "mflop_per_update": agent.update_flops() as f64 / 1e6,
         "fma_peak_gflops": peak,
@@ -352,9 +378,15 @@ fn learner(
     } else {
         println!("{algo} update, batch {batch}, hidden {:?}, {threads} thread(s), median of {rounds} rounds:", cfg.hidden);
         println!(
-            "  fetchrl            {ms:>7.2} ms  ({gflops:.0} GFLOP/s of {:.0} MFLOP)",
+            "  fetchrl            {ms:>7.2} ms  ({gflops:.0} GFLOP/s of {:.0} MFLOP; f32 products on {kernel})",
             agent.update_flops() as f64 / 1e6
         );
+        if let Some(t) = mm_ms {
+            println!(
+                "  on matrixmultiply  {t:>7.2} ms  (the {kernel} kernel {:.2}×)",
+                t / ms
+            );
+        }
         if let Some(p) = peak {
             println!(
                 "  fp32 FMA peak      {p:>7.0} GFLOP/s measured ({:.0}% used)",

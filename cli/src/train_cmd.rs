@@ -119,11 +119,14 @@ pub fn train(args: TrainArgs) -> Result<()> {
 
 /// What the learner's matrix products run as here, in words: `bf16` asks for AMX, which a CPU
 /// without it replaces with f32.
-pub fn products(asked: mlp::Matmul) -> &'static str {
+pub fn products(asked: mlp::Matmul) -> String {
+    let kernel = mlp::f32_kernel();
     match (asked, asked.effective()) {
-        (mlp::Matmul::Bf16, mlp::Matmul::Bf16) => "bf16 products on AMX",
-        (mlp::Matmul::Bf16, _) => "f32 products: bf16 asked, but this CPU has no AMX",
-        _ => "f32 products",
+        (mlp::Matmul::Bf16, mlp::Matmul::Bf16) => "bf16 products on AMX".to_string(),
+        (mlp::Matmul::Bf16, _) => {
+            format!("f32 products on {kernel}: bf16 asked, but this CPU has no AMX")
+        }
+        _ => format!("f32 products on {kernel}"),
     }
 }
 

@@ -1,0 +1,144 @@
+//! The AVX-512 f32 GEMM against an f64 product of the same f32 inputs, on the shapes and strides
+//! the engine uses (row-major, column-major, general strides; edges that are not multiples of the
+//! kernel's 12 × 32 block; k longer than one packed block; alpha, beta 0 and not).
+
+use mlp::avx512;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+/// A matrix of `rows × cols` stored with the given strides in a buffer big enough for them.
+struct Strided {
+    data: Vec<f32>,
+    rs: isize,
+    cs: isize,
+}
+
+impl Strided {
+    fn new(rows: usize, cols: usize, layout: Layout, rng: &mut Pcg64) -> Self {
+        let (rs, cs) = match layout {
+            Layout::RowMajor => (cols as isize, 1),
+            Layout::ColMajor => (1, rows as isize),
+            // Padded rows and every other column: neither stride is 1.
+            Layout::General => (2 * cols as isize + 3, 2),
+        };
+        let len = (rows.max(1) - 1) as isize * rs + (cols.max(1) - 1) as isize * cs + 1;
+        let data = (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+        Strided { data, rs, cs }
+    }
+
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.data[(i as isize * self.rs + j as isize * self.cs) as usize]
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Layout {
+    RowMajor,
+    ColMajor,
+    General,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check(
+    m: usize,
+    k: usize,
+    n: usize,
+    la: Layout,
+    lb: Layout,
+    lc: Layout,
+    alpha: f32,
+    beta: f32,
+    rng: &mut Pcg64,
+) {
+    let a = Strided::new(m, k, la, rng);
+    let b = Strided::new(k, n, lb, rng);
+    let mut c = Strided::new(m, n, lc, rng);
+    // NaN where C is not read (beta = 0) must not leak into the result.
+    if beta == 0.0 {
+        c.data.fill(f32::NAN);
+    }
+    let before: Vec<f32> = c.data.clone();
+    let mut packs = avx512::Packs::default();
+    // SAFETY: available() was checked by the caller; the strides describe matrices inside `data`.
+    unsafe {
+        avx512::gemm_f32(
+            &mut packs,
+            m,
+            k,
+            n,
+            alpha,
+            a.data.as_ptr(),
+            a.rs,
+            a.cs,
+            b.data.as_ptr(),
+            b.rs,
+            b.cs,
+            beta,
+            c.data.as_mut_ptr(),
+            c.rs,
+            c.cs,
+        )
+    };
+    let mut touched = vec![false; c.data.len()];
+    for i in 0..m {
+        for j in 0..n {
+            let at = (i as isize * c.rs + j as isize * c.cs) as usize;
+            touched[at] = true;
+            let ab: f64 = (0..k).map(|p| a.at(i, p) as f64 * b.at(p, j) as f64).sum();
+            let scale: f64 = (0..k)
+                .map(|p| (a.at(i, p) as f64 * b.at(p, j) as f64).abs())
+                .sum();
+            let old = if beta == 0.0 { 0.0 } else { before[at] as f64 };
+            let want = alpha as f64 * ab + beta as f64 * old;
+            let got = c.data[at] as f64;
+            // f32 sums of k products: error ≲ k·ε·Σ|terms|.
+            let tol = 1e-6
+                * (k as f64 + 2.0)
+                * (alpha.abs() as f64 * scale + beta.abs() as f64 * old.abs() + 1e-3);
+            assert!(
+                (got - want).abs() <= tol,
+                "m {m} k {k} n {n} {la:?}·{lb:?}→{lc:?} alpha {alpha} beta {beta}: C[{i},{j}] = {got}, want {want}"
+            );
+        }
+    }
+    // Nothing outside C's m × n (the padding between strided rows) was written.
+    for (at, (&now, &was)) in c.data.iter().zip(&before).enumerate() {
+        if !touched[at] {
+            assert!(now.to_bits() == was.to_bits(), "wrote outside C at {at}");
+        }
+    }
+}
+
+#[test]
+fn avx512_gemm_matches_an_f64_product_on_every_layout_and_edge() {
+    if !avx512::available() {
+        eprintln!("skipped: this CPU has no AVX-512F (f32 products run on matrixmultiply)");
+        return;
+    }
+    let mut rng = Pcg64::seed_from_u64(11);
+    use Layout::*;
+    // The engine's three products: forward (row · col-major W), weight gradient (col · row), input
+    // gradient (row · row), at the learner's sizes and at edges.
+    for (m, k, n) in [
+        (512, 32, 256),
+        (256, 512, 256),
+        (512, 256, 32),
+        (12, 8, 16),
+        (13, 129, 33),
+        (37, 300, 70),
+        (1024, 256, 256),
+    ] {
+        check(m, k, n, RowMajor, ColMajor, RowMajor, 1.0, 0.0, &mut rng);
+        check(m, k, n, ColMajor, RowMajor, RowMajor, 1.0, 1.0, &mut rng);
+        check(m, k, n, RowMajor, RowMajor, RowMajor, 1.0, 0.0, &mut rng);
+    }
+    for (alpha, beta) in [(0.5, 0.0), (-1.5, 0.25), (1.0, 1.0)] {
+        for la in [RowMajor, ColMajor, General] {
+            for lb in [RowMajor, ColMajor, General] {
+                for lc in [RowMajor, ColMajor, General] {
+                    check(29, 140, 45, la, lb, lc, alpha, beta, &mut rng);
+                }
+            }
+        }
+    }
+}
