@@ -31,7 +31,7 @@ services:
       FETCHRL_RUN_DIR: /var/lib/fetchrl/${FETCHRL_RUN:-run}
       FETCHRL_TASK: ${FETCHRL_TASK:-push}
       FETCHRL_ALGO: ${FETCHRL_ALGO:-ddpg}
-      FETCHRL_PRESET: ${FETCHRL_PRESET:-paper}
+      FETCHRL_PRESET: ${FETCHRL_PRESET:-fast}
       FETCHRL_EPOCHS: ${FETCHRL_EPOCHS:-400}
       FETCHRL_SEED: ${FETCHRL_SEED:-0}
       FETCHRL_SET: >-

@@ -17,7 +17,7 @@ pub struct RunSpec {
     pub task: Task,
     #[arg(long, env = "FETCHRL_ALGO", default_value = "ddpg")]
     pub algo: Algo,
-    #[arg(long, env = "FETCHRL_PRESET", default_value = "paper")]
+    #[arg(long, env = "FETCHRL_PRESET", default_value = "fast")]
     pub preset: Preset,
     /// A TOML file with any subset of the config's fields (applied over the preset).
     #[arg(long, env = "FETCHRL_CONFIG")]
@@ -412,4 +412,27 @@ fn record(
         per(encode)
     );
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        spec: RunSpec,
+    }
+
+    #[test]
+    fn a_plain_run_takes_the_fast_preset_and_paper_is_asked_for() {
+        // The environment variable would override the default; this test's process sets none.
+        if std::env::var_os("FETCHRL_PRESET").is_none() {
+            let plain = Cli::try_parse_from(["t", "--task", "push"]).expect("parses");
+            assert_eq!(plain.spec.preset, Preset::Fast);
+        }
+        let paper = Cli::try_parse_from(["t", "--preset", "paper"]).expect("parses");
+        assert_eq!(paper.spec.preset, Preset::Paper);
+    }
 }

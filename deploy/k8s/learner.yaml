@@ -19,7 +19,7 @@ data:
   FETCHRL_RUN_DIR: /var/lib/fetchrl/run
   FETCHRL_TASK: push
   FETCHRL_ALGO: ddpg
-  FETCHRL_PRESET: paper
+  FETCHRL_PRESET: fast
   FETCHRL_EPOCHS: "400"
   FETCHRL_SEED: "0"
   FETCHRL_SET: >-
