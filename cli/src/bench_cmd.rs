@@ -163,8 +163,9 @@ pub fn fma_peak_gflops(threads: usize) -> Option<f64> {
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fma_peak_avx2() -> f64 {
     use std::arch::x86_64::*;
-    const CHAINS: usize = 10;
-    let iters = 20_000_000usize / CHAINS;
+    // 12 chains: two FMA pipes × a 5-cycle latency (Zen 2) need 10 in flight, plus slack.
+    const CHAINS: usize = 12;
+    let iters = 24_000_000usize / CHAINS;
     let mut acc = [_mm256_set1_ps(0.0); CHAINS];
     let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
     let t0 = Instant::now();
@@ -288,12 +289,12 @@ fn learner(
     }
     let kernel = mlp::f32_kernel();
     let mut agent = Agent::new(cfg.clone(), 0)?;
-    // Where f32 products run on our AVX-512 kernel, the same update on matrixmultiply beside it.
+    // Where f32 products run on our own kernel, the same update on matrixmultiply beside it.
     let mut agent_mm = (kernel != "matrixmultiply")
         .then(|| {
-            mlp::set_avx512_f32(false);
+            mlp::set_own_f32_kernel(false);
             let a = Agent::new(cfg.clone(), 0);
-            mlp::set_avx512_f32(true);
+            mlp::set_own_f32_kernel(true);
             a
         })
         .transpose()?;

@@ -4,11 +4,10 @@
 //! keeps a 12×32 block in 24 registers and reads A in place, ~1.3× its GEMM rate at the learner's
 //! shapes (batch × 256 × 256).
 //!
-//! Layout (GotoBLAS): B is packed per block of `KC` rows into zero-padded panels of 32 columns
-//! (`[p][32]`), so the kernel reads it sequentially whatever its strides; A is read in place when
-//! it is row- or column-major (the engine's three products), packed into 12-row panels otherwise
-//! and for the last rows. The buffers live in the caller's [`Packs`]: a
-//! training step allocates nothing once they have grown.
+//! The packing and blocking around it are [`crate::blocked`]'s, shared with the AVX2 kernel.
+
+pub use crate::blocked::Packs;
+use crate::blocked::{Block, Kernel, Out};
 
 /// Rows of C one kernel call computes (one broadcast of A each per k).
 const MR: usize = 12;
@@ -37,13 +36,6 @@ pub(crate) fn worth_it(k: usize, n: usize) -> bool {
     k >= 8 && n >= NR / 2
 }
 
-/// Packing buffers for A and B, grown on first use to the largest GEMM seen.
-#[derive(Debug, Clone, Default)]
-pub struct Packs {
-    a: Vec<f32>,
-    b: Vec<f32>,
-}
-
 /// C = alpha·A·B + beta·C in f32, the strided-matrix contract of `matrixmultiply::sgemm`;
 /// beta = 0 means C is not read.
 ///
@@ -69,158 +61,33 @@ pub unsafe fn gemm_f32(
     rsc: isize,
     csc: isize,
 ) {
-    let (mp, np) = (m.div_ceil(MR), n.div_ceil(NR));
-    let c = Out { c, rsc, csc, m, n };
-    // Row- or column-major A is read in place; only a last panel of fewer than MR rows, or an A
-    // with neither stride 1, is copied (zero-padded) into `packs.a`.
-    let in_place = csa == 1 || rsa == 1;
-    let full = if in_place { m / MR } else { 0 };
-    let mut k0 = 0;
-    while k0 < k {
-        let kc = (k - k0).min(KC);
-        let a_block = a.offset(k0 as isize * csa);
-        // SAFETY: rows k0..k0+kc of B and columns k0..k0+kc of A lie inside the caller's matrices.
+    // SAFETY: the caller's contract, with AVX-512F available.
+    unsafe {
+        crate::blocked::gemm::<Avx512>(
+            packs, m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc,
+        )
+    }
+}
+
+/// The 12 × 32 register block.
+struct Avx512;
+
+impl Kernel for Avx512 {
+    const MR: usize = MR;
+    const NR: usize = NR;
+    const KC: usize = KC;
+
+    unsafe fn block<const ROWS: bool>(
+        block: &Block,
+        a: *const f32,
+        step: isize,
+        b: &[f32],
+        out: &Out,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the trait's contract, with AVX-512F available.
         unsafe {
-            pack_b(
-                &mut packs.b,
-                kc,
-                n,
-                np,
-                b.offset(k0 as isize * rsb),
-                rsb,
-                csb,
-            );
-            pack_a(&mut packs.a, m, kc, full, mp, a_block, rsa, csa);
-        }
-        // Later k blocks add to what the first wrote.
-        let beta = if k0 == 0 { beta } else { 1.0 };
-        for jp in 0..np {
-            let bp = &packs.b[jp * kc * NR..(jp + 1) * kc * NR];
-            for ip in 0..mp {
-                let block = Block {
-                    kc,
-                    alpha,
-                    beta,
-                    i0: ip * MR,
-                    j0: jp * NR,
-                };
-                // SAFETY: AVX-512F is available (caller); panel ip of A is rows ip·MR.. of the
-                // caller's A (full panels read in place) or of the packed copy; the block is
-                // clipped to C's m × n when written.
-                unsafe {
-                    if ip >= full {
-                        let ap = packs.a.as_ptr().add((ip - full) * kc * MR);
-                        kernel::<false>(&block, ap, MR as isize, bp, &c)
-                    } else if csa == 1 {
-                        kernel::<true>(
-                            &block,
-                            a_block.offset((ip * MR) as isize * rsa),
-                            rsa,
-                            bp,
-                            &c,
-                        )
-                    } else {
-                        kernel::<false>(&block, a_block.add(ip * MR), csa, bp, &c)
-                    }
-                }
-            }
-        }
-        k0 += kc;
-    }
-}
-
-/// One MR × NR block of C: its k extent, scaling and top-left corner.
-struct Block {
-    kc: usize,
-    alpha: f32,
-    beta: f32,
-    i0: usize,
-    j0: usize,
-}
-
-/// Where the kernel writes: the caller's C and its shape.
-struct Out {
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-    m: usize,
-    n: usize,
-}
-
-/// Panels `first..mp` of A (m × kc, strides rsa, csa) → `[mp - first][kc][MR]`, zero-padded rows.
-///
-/// # Safety
-/// `a` must describe an m × kc matrix inside a live allocation.
-#[allow(clippy::too_many_arguments)]
-unsafe fn pack_a(
-    buf: &mut Vec<f32>,
-    m: usize,
-    kc: usize,
-    first: usize,
-    mp: usize,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-) {
-    let len = (mp - first) * kc * MR;
-    if buf.len() < len {
-        buf.resize(len, 0.0);
-    }
-    for (q, panel) in buf[..len].chunks_exact_mut(kc * MR).enumerate() {
-        let i0 = (first + q) * MR;
-        let rows = (m - i0).min(MR);
-        if rows < MR {
-            panel.fill(0.0);
-        }
-        for r in 0..rows {
-            // SAFETY: row i0 + r < m, columns 0..kc.
-            let row = unsafe { a.offset((i0 + r) as isize * rsa) };
-            for p in 0..kc {
-                panel[p * MR + r] = unsafe { *row.offset(p as isize * csa) };
-            }
-        }
-    }
-}
-
-/// B (kc × n, strides rsb, csb) → `[np][kc][NR]`, zero-padded columns.
-///
-/// # Safety
-/// `b` must describe a kc × n matrix inside a live allocation.
-unsafe fn pack_b(
-    buf: &mut Vec<f32>,
-    kc: usize,
-    n: usize,
-    np: usize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-) {
-    let len = np * kc * NR;
-    if buf.len() < len {
-        buf.resize(len, 0.0);
-    }
-    for (jp, panel) in buf[..len].chunks_exact_mut(kc * NR).enumerate() {
-        let j0 = jp * NR;
-        let cols = (n - j0).min(NR);
-        if cols < NR {
-            panel.fill(0.0);
-        }
-        if csb == 1 {
-            for p in 0..kc {
-                // SAFETY: row p < kc, columns j0..j0+cols < n.
-                let src = unsafe {
-                    std::slice::from_raw_parts(b.offset(p as isize * rsb + j0 as isize), cols)
-                };
-                panel[p * NR..p * NR + cols].copy_from_slice(src);
-            }
-        } else {
-            for j in 0..cols {
-                // SAFETY: column j0 + j < n, rows 0..kc.
-                let col = unsafe { b.offset((j0 + j) as isize * csb) };
-                for p in 0..kc {
-                    panel[p * NR + j] = unsafe { *col.offset(p as isize * rsb) };
-                }
-            }
+            kernel::<ROWS>(block, a, step, b, out)
         }
     }
 }
@@ -307,16 +174,7 @@ unsafe fn kernel<const ROWS: bool>(
             unsafe {
                 _mm512_storeu_ps(lanes.as_mut_ptr(), row[0]);
                 _mm512_storeu_ps(lanes.as_mut_ptr().add(16), row[1]);
-            }
-            for (j, &v) in lanes.iter().enumerate().take(cols) {
-                let p = unsafe { c_row.offset(j as isize * out.csc) };
-                unsafe {
-                    *p = if beta == 0.0 {
-                        alpha * v
-                    } else {
-                        alpha * v + beta * *p
-                    }
-                };
+                out.write_row(block, r, &lanes);
             }
         }
     }

@@ -1,5 +1,5 @@
-//! A small MLP training engine for the learner and actors: dense layers on our AVX-512 f32 kernel
-//! (matrixmultiply where the CPU has no AVX-512), AMX bf16 where asked and available,
+//! A small MLP training engine for the learner and actors: dense layers on our AVX-512 or AVX2 f32
+//! kernels (matrixmultiply where the CPU has neither), AMX bf16 where asked and available,
 //! manual backprop, Adam, Polyak averaging, batch-split threads, and safetensors I/O with PyTorch
 //! names. Generic over f32 (training) and f64 (reference checks).
 //!
@@ -8,7 +8,9 @@
 
 mod activation;
 pub mod amx;
+pub mod avx2;
 pub mod avx512;
+mod blocked;
 pub mod gaussian;
 pub mod io;
 mod matmul;
@@ -18,7 +20,7 @@ pub mod parallel;
 mod scalar;
 
 pub use activation::Activation;
-pub use matmul::{f32_kernel, set_avx512_f32, Matmul};
+pub use matmul::{f32_kernel, set_own_f32_kernel, Matmul};
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};
 pub use parallel::Threads;

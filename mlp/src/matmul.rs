@@ -1,5 +1,6 @@
-//! Which GEMM a workspace runs: f32 (AVX-512 where the CPU has it, else matrixmultiply) or AMX bf16
-//! (inputs rounded to bf16, f32 sums; several times faster on CPUs that have it).
+//! Which GEMM a workspace runs: f32 (our AVX-512 or AVX2 kernel, whichever the CPU has, else
+//! matrixmultiply) or AMX bf16 (inputs rounded to bf16, f32 sums; several times faster on CPUs
+//! that have it).
 
 use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -7,14 +8,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::{Deserialize, Serialize};
 
 use crate::Scalar;
-use crate::{amx, avx512};
+use crate::{amx, avx2, avx512};
 
 /// The arithmetic of a net's matrix products.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Matmul {
-    /// f32 products and sums (our AVX-512 kernel where the CPU has AVX-512F, matrixmultiply
-    /// elsewhere and for small products): what the gradient checks verify.
+    /// f32 products and sums (our AVX-512 kernel where the CPU has AVX-512F, our AVX2 kernel
+    /// where it has AVX2 + FMA, matrixmultiply elsewhere and for small products): what the
+    /// gradient checks verify.
     #[default]
     F32,
     /// bf16 products, f32 sums, on Intel AMX; f32 where the CPU has no AMX (see
@@ -32,20 +34,43 @@ impl Matmul {
     }
 }
 
-/// Whether workspaces made from now on may run f32 products on the AVX-512 kernel (the default);
-/// off, they use matrixmultiply everywhere. For benchmarks that time both side by side.
-pub fn set_avx512_f32(on: bool) {
-    AVX512_F32.store(on, Ordering::Relaxed);
+/// Whether workspaces made from now on may run f32 products on our own kernels (the default); off,
+/// they use matrixmultiply everywhere. For benchmarks that time both side by side.
+pub fn set_own_f32_kernel(on: bool) {
+    OWN_F32.store(on, Ordering::Relaxed);
 }
 
-static AVX512_F32: AtomicBool = AtomicBool::new(true);
+static OWN_F32: AtomicBool = AtomicBool::new(true);
+
+/// The kernel that runs f32 products of worthwhile size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum F32Kernel {
+    Avx512,
+    Avx2,
+    Matrixmultiply,
+}
+
+impl F32Kernel {
+    /// The widest of ours this CPU runs, unless [`set_own_f32_kernel`] turned them off.
+    fn now() -> F32Kernel {
+        if !OWN_F32.load(Ordering::Relaxed) {
+            F32Kernel::Matrixmultiply
+        } else if avx512::available() {
+            F32Kernel::Avx512
+        } else if avx2::available() {
+            F32Kernel::Avx2
+        } else {
+            F32Kernel::Matrixmultiply
+        }
+    }
+}
 
 /// Which kernel f32 products of worthwhile size run on, in workspaces made now.
 pub fn f32_kernel() -> &'static str {
-    if AVX512_F32.load(Ordering::Relaxed) && avx512::available() {
-        "AVX-512"
-    } else {
-        "matrixmultiply"
+    match F32Kernel::now() {
+        F32Kernel::Avx512 => "AVX-512",
+        F32Kernel::Avx2 => "AVX2",
+        F32Kernel::Matrixmultiply => "matrixmultiply",
     }
 }
 
@@ -53,9 +78,9 @@ pub fn f32_kernel() -> &'static str {
 #[derive(Debug, Clone)]
 pub(crate) struct Gemm {
     kind: Matmul,
-    avx512: bool,
+    f32_kernel: F32Kernel,
     packs: amx::Packs,
-    f32_packs: avx512::Packs,
+    f32_packs: crate::blocked::Packs,
 }
 
 impl Default for Gemm {
@@ -68,9 +93,9 @@ impl Gemm {
     pub(crate) fn new(kind: Matmul) -> Self {
         Gemm {
             kind: kind.effective(),
-            avx512: AVX512_F32.load(Ordering::Relaxed) && avx512::available(),
+            f32_kernel: F32Kernel::now(),
             packs: amx::Packs::default(),
-            f32_packs: avx512::Packs::default(),
+            f32_packs: crate::blocked::Packs::default(),
         }
     }
 
@@ -130,31 +155,59 @@ impl Gemm {
             return;
         }
         #[cfg(target_arch = "x86_64")]
-        if self.avx512 && TypeId::of::<T>() == TypeId::of::<f32>() && avx512::worth_it(k, n) {
-            // SAFETY: T is f32 (checked above), so the casts are identities; `avx512` is set only
-            // when the CPU has AVX-512F; the rest is the caller's contract.
-            unsafe {
-                avx512::gemm_f32(
-                    &mut self.f32_packs,
-                    m,
-                    k,
-                    n,
-                    alpha.to_f64() as f32,
-                    a.cast(),
-                    rsa,
-                    csa,
-                    b.cast(),
-                    rsb,
-                    csb,
-                    beta.to_f64() as f32,
-                    c.cast(),
-                    rsc,
-                    csc,
-                )
+        if TypeId::of::<T>() == TypeId::of::<f32>() {
+            let own = match self.f32_kernel {
+                F32Kernel::Avx512 if avx512::worth_it(k, n) => Some(avx512::gemm_f32 as OwnGemm),
+                F32Kernel::Avx2 if avx2::worth_it(k, n) => Some(avx2::gemm_f32 as OwnGemm),
+                _ => None,
             };
-            return;
+            if let Some(gemm) = own {
+                // SAFETY: T is f32 (checked above), so the casts are identities; `f32_kernel`
+                // names a kernel only when the CPU has its instructions; the rest is the
+                // caller's contract.
+                unsafe {
+                    gemm(
+                        &mut self.f32_packs,
+                        m,
+                        k,
+                        n,
+                        alpha.to_f64() as f32,
+                        a.cast(),
+                        rsa,
+                        csa,
+                        b.cast(),
+                        rsb,
+                        csb,
+                        beta.to_f64() as f32,
+                        c.cast(),
+                        rsc,
+                        csc,
+                    )
+                };
+                return;
+            }
         }
         // SAFETY: the caller's contract.
         unsafe { T::gemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
     }
 }
+
+/// The signature our f32 kernels share with `matrixmultiply::sgemm` (plus packing buffers).
+#[cfg(target_arch = "x86_64")]
+type OwnGemm = unsafe fn(
+    &mut crate::blocked::Packs,
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);

@@ -77,12 +77,19 @@ impl<T: Scalar> Adam<T> {
             unsafe { k.run_avx512(params, grads, &mut self.m, &mut self.v) };
             return;
         }
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { k.run_avx2(params, grads, &mut self.m, &mut self.v) };
+            return;
+        }
         k.run(params, grads, &mut self.m, &mut self.v);
     }
 }
 
-/// The per-element Adam arithmetic, compiled twice: for the baseline target and with AVX-512
-/// (16 lanes instead of SSE's 4; the optimiser is a third of a batch-1024 update otherwise).
+/// The per-element Adam arithmetic, compiled three times: for the baseline target, with AVX2 and
+/// with AVX-512 (8 or 16 lanes instead of SSE's 4; the optimiser is a third of a batch-1024 update
+/// otherwise).
 /// Same operations in the same order, so both give the same bits.
 struct AdamStep<T> {
     step_size: T,
@@ -110,6 +117,14 @@ impl<T: Scalar> AdamStep<T> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn run_avx512(&self, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
+        self.run(params, grads, m, v)
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
         self.run(params, grads, m, v)
     }
 }
@@ -190,6 +205,41 @@ mod tests {
             let vhat = v / (1.0 - cfg.beta2.powi(t));
             want -= cfg.lr * mhat / (vhat.sqrt() + cfg.eps);
             assert!((p[0] - want).abs() < 1e-12, "step {t}: {} vs {want}", p[0]);
+        }
+    }
+
+    #[test]
+    fn the_vector_step_gives_the_element_by_element_bits() {
+        // 1003 parameters: whole 8- and 16-lane chunks and a tail, on whichever SIMD path this CPU
+        // takes, against the same f32 operations written out one element at a time.
+        let cfg = AdamConfig {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        };
+        let n = 1003;
+        let mut p: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0)
+            .collect();
+        let mut want = p.clone();
+        let (mut m, mut v) = (vec![0.0f32; n], vec![0.0f32; n]);
+        let mut adam = Adam::new(cfg, n);
+        for t in 1..=4 {
+            let g: Vec<f32> = (0..n)
+                .map(|i| ((i * t * 13 % 97) as f32 - 48.0) / 7.0)
+                .collect();
+            adam.update(&mut p, &g);
+            let step = (cfg.lr / (1.0 - cfg.beta1.powi(t as i32))) as f32;
+            let bc2 = (1.0 - cfg.beta2.powi(t as i32)).sqrt() as f32;
+            for i in 0..n {
+                m[i] = cfg.beta1 as f32 * m[i] + (1.0 - cfg.beta1) as f32 * g[i];
+                v[i] = cfg.beta2 as f32 * v[i] + (1.0 - cfg.beta2) as f32 * g[i] * g[i];
+                want[i] -= step * (m[i] / (v[i].sqrt() / bc2 + cfg.eps as f32));
+            }
+            for i in 0..n {
+                assert_eq!(p[i].to_bits(), want[i].to_bits(), "step {t}, parameter {i}");
+            }
         }
     }
 

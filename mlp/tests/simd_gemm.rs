@@ -1,8 +1,9 @@
-//! The AVX-512 f32 GEMM against an f64 product of the same f32 inputs, on the shapes and strides
-//! the engine uses (row-major, column-major, general strides; edges that are not multiples of the
-//! kernel's 12 × 32 block; k longer than one packed block; alpha, beta 0 and not).
+//! Our AVX-512 and AVX2 f32 GEMMs against an f64 product of the same f32 inputs, on the shapes and
+//! strides the engine uses (row-major, column-major, general strides; edges that are not multiples
+//! of the kernels' 12 × 32 and 6 × 16 blocks; k longer than one packed block; alpha, beta 0 and
+//! not).
 
-use mlp::avx512;
+use mlp::{avx2, avx512};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -38,8 +39,28 @@ enum Layout {
     General,
 }
 
+/// Either kernel's entry point (they share `matrixmultiply::sgemm`'s contract and `Packs`).
+type Gemm = unsafe fn(
+    &mut avx512::Packs,
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
 #[allow(clippy::too_many_arguments)]
 fn check(
+    gemm: Gemm,
     m: usize,
     k: usize,
     n: usize,
@@ -61,7 +82,7 @@ fn check(
     let mut packs = avx512::Packs::default();
     // SAFETY: available() was checked by the caller; the strides describe matrices inside `data`.
     unsafe {
-        avx512::gemm_f32(
+        gemm(
             &mut packs,
             m,
             k,
@@ -109,36 +130,51 @@ fn check(
     }
 }
 
-#[test]
-fn avx512_gemm_matches_an_f64_product_on_every_layout_and_edge() {
-    if !avx512::available() {
-        eprintln!("skipped: this CPU has no AVX-512F (f32 products run on matrixmultiply)");
-        return;
-    }
-    let mut rng = Pcg64::seed_from_u64(11);
+/// The engine's three products — forward (row · col-major W), weight gradient (col · row), input
+/// gradient (row · row) — at the learner's sizes and at edges; then every layout of A, B and C
+/// with alpha and beta 0 and not.
+fn check_all(gemm: Gemm, rng: &mut Pcg64) {
     use Layout::*;
-    // The engine's three products: forward (row · col-major W), weight gradient (col · row), input
-    // gradient (row · row), at the learner's sizes and at edges.
     for (m, k, n) in [
         (512, 32, 256),
         (256, 512, 256),
         (512, 256, 32),
         (12, 8, 16),
+        (6, 8, 8),
         (13, 129, 33),
         (37, 300, 70),
+        (7, 520, 23),
         (1024, 256, 256),
     ] {
-        check(m, k, n, RowMajor, ColMajor, RowMajor, 1.0, 0.0, &mut rng);
-        check(m, k, n, ColMajor, RowMajor, RowMajor, 1.0, 1.0, &mut rng);
-        check(m, k, n, RowMajor, RowMajor, RowMajor, 1.0, 0.0, &mut rng);
+        check(gemm, m, k, n, RowMajor, ColMajor, RowMajor, 1.0, 0.0, rng);
+        check(gemm, m, k, n, ColMajor, RowMajor, RowMajor, 1.0, 1.0, rng);
+        check(gemm, m, k, n, RowMajor, RowMajor, RowMajor, 1.0, 0.0, rng);
     }
     for (alpha, beta) in [(0.5, 0.0), (-1.5, 0.25), (1.0, 1.0)] {
         for la in [RowMajor, ColMajor, General] {
             for lb in [RowMajor, ColMajor, General] {
                 for lc in [RowMajor, ColMajor, General] {
-                    check(29, 140, 45, la, lb, lc, alpha, beta, &mut rng);
+                    check(gemm, 29, 300, 45, la, lb, lc, alpha, beta, rng);
                 }
             }
         }
     }
+}
+
+#[test]
+fn avx512_gemm_matches_an_f64_product_on_every_layout_and_edge() {
+    if !avx512::available() {
+        eprintln!("skipped: this CPU has no AVX-512F (the AVX2 test covers the shared packing)");
+        return;
+    }
+    check_all(avx512::gemm_f32, &mut Pcg64::seed_from_u64(11));
+}
+
+#[test]
+fn avx2_gemm_matches_an_f64_product_on_every_layout_and_edge() {
+    if !avx2::available() {
+        eprintln!("skipped: this CPU has no AVX2 + FMA (f32 products run on matrixmultiply)");
+        return;
+    }
+    check_all(avx2::gemm_f32, &mut Pcg64::seed_from_u64(12));
 }

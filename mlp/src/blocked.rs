@@ -1,0 +1,234 @@
+//! The GotoBLAS loop around our f32 register kernels ([`crate::avx512`], [`crate::avx2`]): B is
+//! packed per block of `KC` rows into zero-padded panels of `NR` columns (`[p][NR]`), so a kernel
+//! reads it sequentially whatever its strides; A is read in place when it is row- or column-major
+//! (the engine's three products), packed into `MR`-row panels otherwise and for the last rows.
+//! The buffers live in the caller's [`Packs`]: a training step allocates nothing once they have
+//! grown.
+
+/// Packing buffers for A and B, grown on first use to the largest GEMM seen.
+#[derive(Debug, Clone, Default)]
+pub struct Packs {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// A register kernel: one `MR × NR` block of C from `KC`-deep panels.
+pub(crate) trait Kernel {
+    /// Rows of C one call computes (one broadcast of A each per k).
+    const MR: usize;
+    /// Columns of C one call computes (a whole number of vector registers).
+    const NR: usize;
+    /// Rows of B (columns of A) per packed block, sized so B's panel stays in L1.
+    const KC: usize;
+
+    /// One block of C from A's panel at `a` and B's packed panel `b` (`[kc][NR]`). A's element
+    /// (r, p) is at `a + r·step + p` when `ROWS` (row-major A), else at `a + p·step + r` (a packed
+    /// panel, or column-major A).
+    ///
+    /// # Safety
+    /// The kernel's instruction set must be available; `a` must hold MR rows × kc of A as
+    /// described; `out` must describe the caller's C.
+    unsafe fn block<const ROWS: bool>(
+        block: &Block,
+        a: *const f32,
+        step: isize,
+        b: &[f32],
+        out: &Out,
+    );
+}
+
+/// One block of C: its k extent, scaling and top-left corner.
+pub(crate) struct Block {
+    pub kc: usize,
+    pub alpha: f32,
+    pub beta: f32,
+    pub i0: usize,
+    pub j0: usize,
+}
+
+/// Where a kernel writes: the caller's C and its shape.
+pub(crate) struct Out {
+    pub c: *mut f32,
+    pub rsc: isize,
+    pub csc: isize,
+    pub m: usize,
+    pub n: usize,
+}
+
+impl Out {
+    /// Writes one row of a block, `lanes` (NR values of A·B), as `alpha·lanes + beta·C` over
+    /// the columns that lie inside C, element by element: the path for edge blocks and strided C.
+    ///
+    /// # Safety
+    /// `i0 + r < m` and `j0 < n` must hold; `self` must describe the caller's C.
+    pub unsafe fn write_row(&self, block: &Block, r: usize, lanes: &[f32]) {
+        let cols = (self.n - block.j0).min(lanes.len());
+        // SAFETY: row i0 + r < m (caller), columns j0..j0+cols < n.
+        let c_row = unsafe {
+            self.c
+                .offset((block.i0 + r) as isize * self.rsc + block.j0 as isize * self.csc)
+        };
+        for (j, &v) in lanes.iter().enumerate().take(cols) {
+            // SAFETY: column j0 + j < n.
+            let p = unsafe { c_row.offset(j as isize * self.csc) };
+            unsafe {
+                *p = if block.beta == 0.0 {
+                    block.alpha * v
+                } else {
+                    block.alpha * v + block.beta * *p
+                }
+            };
+        }
+    }
+}
+
+/// C = alpha·A·B + beta·C in f32 on kernel `K`, the strided-matrix contract of
+/// `matrixmultiply::sgemm`; beta = 0 means C is not read.
+///
+/// # Safety
+/// `K`'s instruction set must be available; the pointers and strides must describe matrices
+/// inside live allocations, and C must not alias A or B.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm<K: Kernel>(
+    packs: &mut Packs,
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: *const f32,
+    rsa: isize,
+    csa: isize,
+    b: *const f32,
+    rsb: isize,
+    csb: isize,
+    beta: f32,
+    c: *mut f32,
+    rsc: isize,
+    csc: isize,
+) {
+    let (mr, nr) = (K::MR, K::NR);
+    let (mp, np) = (m.div_ceil(mr), n.div_ceil(nr));
+    let c = Out { c, rsc, csc, m, n };
+    // Row- or column-major A is read in place; only a last panel of fewer than MR rows, or an A
+    // with neither stride 1, is copied (zero-padded) into `packs.a`.
+    let in_place = csa == 1 || rsa == 1;
+    let full = if in_place { m / mr } else { 0 };
+    let mut k0 = 0;
+    while k0 < k {
+        let kc = (k - k0).min(K::KC);
+        let a_block = a.offset(k0 as isize * csa);
+        // SAFETY: rows k0..k0+kc of B and columns k0..k0+kc of A lie inside the caller's matrices.
+        unsafe {
+            let b_block = b.offset(k0 as isize * rsb);
+            pack_b(&mut packs.b, nr, kc, n, b_block, rsb, csb);
+            pack_a(&mut packs.a, mr, m, kc, full, a_block, rsa, csa);
+        }
+        // Later k blocks add to what the first wrote.
+        let beta = if k0 == 0 { beta } else { 1.0 };
+        for jp in 0..np {
+            let bp = &packs.b[jp * kc * nr..(jp + 1) * kc * nr];
+            for ip in 0..mp {
+                let block = Block {
+                    kc,
+                    alpha,
+                    beta,
+                    i0: ip * mr,
+                    j0: jp * nr,
+                };
+                // SAFETY: K's instructions are available (caller); panel ip of A is rows ip·MR..
+                // of the caller's A (full panels read in place) or of the packed copy; the block
+                // is clipped to C's m × n when written.
+                unsafe {
+                    if ip >= full {
+                        let ap = packs.a.as_ptr().add((ip - full) * kc * mr);
+                        K::block::<false>(&block, ap, mr as isize, bp, &c)
+                    } else if csa == 1 {
+                        let ap = a_block.offset((ip * mr) as isize * rsa);
+                        K::block::<true>(&block, ap, rsa, bp, &c)
+                    } else {
+                        K::block::<false>(&block, a_block.add(ip * mr), csa, bp, &c)
+                    }
+                }
+            }
+        }
+        k0 += kc;
+    }
+}
+
+/// Panels `first..` of A (m × kc, strides rsa, csa) → `[.][kc][mr]`, zero-padded rows.
+///
+/// # Safety
+/// `a` must describe an m × kc matrix inside a live allocation.
+#[allow(clippy::too_many_arguments)]
+unsafe fn pack_a(
+    buf: &mut Vec<f32>,
+    mr: usize,
+    m: usize,
+    kc: usize,
+    first: usize,
+    a: *const f32,
+    rsa: isize,
+    csa: isize,
+) {
+    let len = (m.div_ceil(mr) - first) * kc * mr;
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+    for (q, panel) in buf[..len].chunks_exact_mut(kc * mr).enumerate() {
+        let i0 = (first + q) * mr;
+        let rows = (m - i0).min(mr);
+        if rows < mr {
+            panel.fill(0.0);
+        }
+        for r in 0..rows {
+            // SAFETY: row i0 + r < m, columns 0..kc.
+            let row = unsafe { a.offset((i0 + r) as isize * rsa) };
+            for p in 0..kc {
+                panel[p * mr + r] = unsafe { *row.offset(p as isize * csa) };
+            }
+        }
+    }
+}
+
+/// B (kc × n, strides rsb, csb) → `[np][kc][nr]`, zero-padded columns.
+///
+/// # Safety
+/// `b` must describe a kc × n matrix inside a live allocation.
+unsafe fn pack_b(
+    buf: &mut Vec<f32>,
+    nr: usize,
+    kc: usize,
+    n: usize,
+    b: *const f32,
+    rsb: isize,
+    csb: isize,
+) {
+    let len = n.div_ceil(nr) * kc * nr;
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+    for (jp, panel) in buf[..len].chunks_exact_mut(kc * nr).enumerate() {
+        let j0 = jp * nr;
+        let cols = (n - j0).min(nr);
+        if cols < nr {
+            panel.fill(0.0);
+        }
+        if csb == 1 {
+            for p in 0..kc {
+                // SAFETY: row p < kc, columns j0..j0+cols < n.
+                let src = unsafe {
+                    std::slice::from_raw_parts(b.offset(p as isize * rsb + j0 as isize), cols)
+                };
+                panel[p * nr..p * nr + cols].copy_from_slice(src);
+            }
+        } else {
+            for j in 0..cols {
+                // SAFETY: column j0 + j < n, rows 0..kc.
+                let col = unsafe { b.offset((j0 + j) as isize * csb) };
+                for p in 0..kc {
+                    panel[p * nr + j] = unsafe { *col.offset(p as isize * rsb) };
+                }
+            }
+        }
+    }
+}
