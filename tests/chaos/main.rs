@@ -212,8 +212,38 @@ fn roles(dir: &Path, run_hex: &str, port: u16) -> Vec<Role> {
         .collect()
 }
 
-/// Shared-memory and iceoryx2 files made after `marker`.
+/// The prefix of every iceoryx2 file this soak's processes make: its own, so that what other
+/// iceoryx2 users on the host (a training run, another test) make is neither counted as left over
+/// nor cleaned up by the soak's processes.
+fn ipc_prefix() -> String {
+    format!("fetchrl_chaos_{}_", std::process::id())
+}
+
+/// Whether `path` is node or service state of this soak's iceoryx2 processes. iceoryx2 keeps one
+/// 16-byte `…global_mgmt` record per prefix and host for good: not state of a node, so not
+/// counted (the soak removes its own at the end).
+fn is_own(path: &Path, prefix: &str) -> bool {
+    let name = path.to_string_lossy();
+    name.contains(prefix) && !name.ends_with(".global_mgmt")
+}
+
+/// Removes this soak's `…global_mgmt` records, once its processes have all ended.
+fn remove_own_global_records() {
+    let prefix = ipc_prefix();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// This soak's shared-memory and iceoryx2 files (named with [`ipc_prefix`]) made after `marker`.
 fn ipc_left(marker: &Path) -> Vec<String> {
+    let prefix = ipc_prefix();
     let since = std::fs::metadata(marker).and_then(|m| m.modified()).ok();
     let mut left = Vec::new();
     let mut walk = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
@@ -226,7 +256,7 @@ fn ipc_left(marker: &Path) -> Vec<String> {
             let Ok(m) = e.metadata() else { continue };
             if m.is_dir() {
                 walk.push(p);
-            } else if p.to_string_lossy().contains("iox2")
+            } else if is_own(&p, &prefix)
                 && since.is_some_and(|s| m.modified().is_ok_and(|t| t > s))
             {
                 left.push(p.display().to_string());
@@ -286,9 +316,15 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
     let mut next_fault = started + Duration::from_secs(3);
     let mut faults = serde_json::Map::new();
     let mut last_fault_time = Duration::ZERO;
+    // The leftover check below looks at files with this soak's prefix only: it is vacuous unless
+    // the processes really name their files with it, so that is checked once they run.
+    let mut saw_own_files = false;
     while Instant::now() < deadline {
         let now = Instant::now();
         let done_epochs = metrics(dir).len();
+        if !saw_own_files && done_epochs > 0 {
+            saw_own_files = !ipc_left(&marker).is_empty();
+        }
         for r in roles.iter_mut() {
             match r.pending {
                 Pending::Restart(t) if now >= t => r.start(&logs),
@@ -347,6 +383,12 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
     }
     let wall_s = started.elapsed().as_secs_f64();
     let mut failures = Vec::new();
+    if !saw_own_files {
+        failures.push(format!(
+            "no iceoryx2 file named with this soak's prefix {} while it ran",
+            ipc_prefix()
+        ));
+    }
     if !roles[0].finished {
         failures.push(format!("the run did not finish within {:.0} s", wall_s));
     }
@@ -491,6 +533,8 @@ fn main() {
         .unwrap_or((args.minutes * EPOCHS_PER_MINUTE).round() as usize)
         .max(10);
     std::fs::create_dir_all(&args.out).expect("output directory");
+    // Before any thread starts: the children inherit it.
+    std::env::set_var(transport::ipc::PREFIX_ENV, ipc_prefix());
     eprintln!(
         "chaos: seed {}, {} min of faults, {epochs} epochs; runs in {}",
         args.seed,
@@ -529,6 +573,7 @@ fn main() {
         "chaos": chaos.figures,
         "failures": failures,
     });
+    remove_own_global_records();
     let path = args.out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     let _ = std::fs::write(&path, &text);

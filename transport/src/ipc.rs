@@ -10,7 +10,7 @@
 use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use iceoryx2::node::NodeView;
@@ -68,9 +68,35 @@ pub struct IpcConfig {
 const WRITING_MODE: u32 = 0o600;
 const COMPLETE_MODE: u32 = 0o400;
 
-fn node_dir_of(node_id: u128) -> PathBuf {
-    let root = Config::global_config().global.node_dir();
+fn node_dir_of(config: &Config, node_id: u128) -> PathBuf {
+    let root = config.global.node_dir();
     PathBuf::from(root.as_str()).join(node_id.to_string())
+}
+
+/// The environment variable that sets the prefix of every iceoryx2 file this process makes
+/// (default iceoryx2's `iox2_`): runs, tests or other iceoryx2 programs on one host that use
+/// different prefixes never see, clean up or count each other's nodes and shared memory.
+pub const PREFIX_ENV: &str = "FETCHRL_IPC_PREFIX";
+
+/// iceoryx2's global configuration with the prefix of [`PREFIX_ENV`] where it is set.
+fn iceoryx2_config() -> Result<&'static Config, TransportError> {
+    static CONFIG: OnceLock<Result<Config, String>> = OnceLock::new();
+    let made = CONFIG.get_or_init(|| {
+        let mut config = Config::global_config().clone();
+        match std::env::var(PREFIX_ENV) {
+            Ok(prefix) if !prefix.is_empty() => {
+                config.global.prefix = SemanticString::new(prefix.as_bytes()).map_err(|e| {
+                    format!("{PREFIX_ENV}={prefix:?} is not a valid file-name prefix: {e:?}")
+                })?;
+            }
+            _ => {}
+        }
+        Ok(config)
+    });
+    made.as_ref().map_err(|message| TransportError::Ipc {
+        what: "config",
+        message: message.clone(),
+    })
 }
 
 /// A process killed between creating a node file and completing it (during its `fsync`) leaves
@@ -78,16 +104,16 @@ fn node_dir_of(node_id: u128) -> PathBuf {
 /// the node is never removed (seen in the chaos soak: an evaluator killed a second after it
 /// started). Nobody else finishes a dead node's file: complete it (tags are empty files; a
 /// partial details file is discarded by the cleanup), so the cleanup that follows sees it.
-fn finish_half_written_files_of_dead_nodes() {
+fn finish_half_written_files_of_dead_nodes(config: &Config) {
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view.id().value());
         }
         CallbackProgression::Continue
     });
     for node_id in dead {
-        let Ok(entries) = std::fs::read_dir(node_dir_of(node_id)) else {
+        let Ok(entries) = std::fs::read_dir(node_dir_of(config, node_id)) else {
             continue;
         };
         for entry in entries.flatten() {
@@ -117,19 +143,21 @@ impl Ipc {
     pub fn open(name: &str, cfg: IpcConfig) -> Result<Self, TransportError> {
         quiet_logging();
         let node_name = NodeName::new(name).map_err(ipc("node name"))?;
+        let config = iceoryx2_config()?;
         let node = NodeBuilder::new()
             .name(&node_name)
+            .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(ipc("node"))?;
-        finish_half_written_files_of_dead_nodes();
+        finish_half_written_files_of_dead_nodes(config);
         let _ = node.try_cleanup_dead_nodes();
         Ok(Ipc { node, cfg })
     }
 
     /// The directory of this process's node (its details and service and port tags).
     pub fn node_dir(&self) -> PathBuf {
-        node_dir_of(self.node.id().value())
+        node_dir_of(self.node.config(), self.node.id().value())
     }
 
     pub fn config(&self) -> &IpcConfig {
