@@ -338,10 +338,21 @@ pub struct Timing {
     pub algo: Algo,
     /// Seconds per epoch: ours (median over the timing runs), and where it came from.
     pub epoch_s: Option<f64>,
-    pub source: &'static str,
+    pub source: String,
     /// Our total training wall time (median over seeds of the curve runs), minutes.
     pub total_min: Option<f64>,
     pub total_epochs: Option<usize>,
+}
+
+/// The presets of a task's and algorithm's runs in `g`, e.g. "fast preset" (a timing run's epoch
+/// is the work of its preset, which need not be the study's).
+fn presets_of(g: &Groups, task: Task, algo: Algo) -> String {
+    let names: Vec<String> = g
+        .keys()
+        .filter(|(_, t, a)| *t == task && *a == algo)
+        .map(|(p, _, _)| p.to_string())
+        .collect();
+    format!("{} preset", names.join(" + "))
 }
 
 fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
@@ -359,10 +370,13 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
                 median(&mut v)
             };
             let (epoch_s, source) = match per(timed, false) {
-                Some(s) => (Some(s), "quiet timing run"),
+                Some(s) => (
+                    Some(s),
+                    format!("quiet timing run, {}", presets_of(timed, task, algo)),
+                ),
                 None => (
                     per(curves, false),
-                    "curve runs (machine shared: not a speed figure)",
+                    "curve runs (machine shared: not a speed figure)".to_string(),
                 ),
             };
             let mut totals: Vec<f64> = curves
@@ -456,7 +470,7 @@ fn time_cells(t: &Timing) -> Vec<String> {
         t.task.to_string(),
         t.algo.to_string(),
         fmt_opt(t.epoch_s, 2),
-        t.source.into(),
+        t.source.clone(),
         format!("{:.1}", s.total_s / 400.0),
         match (t.total_min, t.total_epochs) {
             (Some(m), Some(e)) => format!("{m:.1} min ({e} epochs)"),
@@ -629,5 +643,27 @@ mod tests {
         assert_eq!(run_with(&[1.0; 4], 1.0).first_mean_at_least(0.5), None);
         assert_eq!(r.epoch_seconds(), Some(2.5));
         assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), Some(2.5));
+    }
+
+    #[test]
+    fn an_epoch_time_says_whether_it_is_a_quiet_timing_and_of_which_preset() {
+        let curve = [run_with(&[0.5; 4], 9.0)];
+        let timed = [run_with(&[0.0; 4], 2.0)];
+        let push_ddpg = |t: &[Timing]| {
+            let row = t
+                .iter()
+                .find(|t| t.task == Task::Push && t.algo == Algo::Ddpg)
+                .map(|t| (t.epoch_s, t.source.clone()));
+            row.expect("a push / ddpg row")
+        };
+        let with = timings(&group(&curve), &group(&timed));
+        assert_eq!(
+            push_ddpg(&with),
+            (Some(2.0), "quiet timing run, fast preset".to_string())
+        );
+        let without = timings(&group(&curve), &group(&[]));
+        let (s, from) = push_ddpg(&without);
+        assert_eq!(s, Some(9.0));
+        assert!(from.starts_with("curve runs"), "{from}");
     }
 }

@@ -14,7 +14,7 @@ work=$(mktemp -d /tmp/fetchrl-report-test.XXXXXX)
 trap 'rm -rf "$work"' EXIT
 fail() { echo "report test: FAILED: $*" >&2; exit 1; }
 
-"$bin" report results/study --out "$work/report" > "$work/report.out" || fail "report: $(cat "$work/report.out")"
+"$bin" report results/study --timings results/study/timings --out "$work/report" > "$work/report.out" || fail "report: $(cat "$work/report.out")"
 for f in index.html report.md results.csv times.csv success-fast.png success-fast.svg epoch-time.png epoch-time.svg; do
   [ -s "$work/report/$f" ] || fail "no $f"
 done
@@ -48,6 +48,11 @@ assert {(r[0], r[1], r[2]) for r in rows} == groups, (rows, groups)
 assert int(attr["result-cells"]) == len(header) * len(groups), attr
 times = list(csv.reader(open(os.path.join(rep, "times.csv"))))
 assert len(times) == 1 + 12 and int(attr["time-cells"]) == len(times[0]) * 12, attr
+# Every task x algorithm has a quiet timing run (results/study/timings), and the table says so.
+timed = {(os.path.basename(os.path.dirname(c)).rsplit("-", 2)[0], tomllib.load(open(c, "rb"))["agent"]["algo"])
+         for c in glob.glob("results/study/timings/*/config.toml")}
+assert all(t[3].startswith("quiet timing run") for t in times[1:] if (t[0], t[1]) in timed), times
+assert len(timed) == 12, timed
 # The study's own numbers sit beside ours.
 assert "study: success" in header and any(t[6] == "3h 13m 41s" for t in times[1:]), times
 for p in pngs + [os.path.join(work, "shot.png")]:
