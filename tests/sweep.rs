@@ -150,6 +150,14 @@ fn a_cell_that_fails_is_reported_and_the_grid_goes_on() {
     let bad = out.join("reach-ddpg-s1").join("checkpoint");
     std::fs::create_dir_all(&bad).expect("mkdir");
     std::fs::write(bad.join("state.json"), "{ not json").expect("write");
+    // An earlier sweep of another grid into this directory: its cell this grid does not hold and
+    // its command stay in the manifest; its record of a cell this grid holds is replaced.
+    let earlier_cell = serde_json::json!({"name": "push-td3-s0", "task": "push", "algo": "td3",
+        "seed": 0, "state": "done", "success_rate": 1.0, "episodes": 100, "wall_s": 1.0});
+    let earlier_command = serde_json::json!(["fetchrl", "sweep", "--tasks", "push"]);
+    let earlier = serde_json::json!({"command": earlier_command, "cells": [earlier_cell,
+        {"name": "reach-ddpg-s0", "state": "pending", "wall_s": 0.0}]});
+    std::fs::write(out.join("sweep.json"), earlier.to_string()).expect("write");
     let mut args: Vec<&str> = GRID.to_vec();
     args[4] = "ddpg"; // two cells: s0 and the broken s1
     let o = out.to_str().expect("utf-8");
@@ -173,7 +181,19 @@ fn a_cell_that_fails_is_reported_and_the_grid_goes_on() {
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json"))
             .expect("json");
+    assert_eq!(manifest["cells"][0]["state"], "done", "{manifest}");
     assert_eq!(manifest["cells"][1]["state"], "failed", "{manifest}");
+    assert_eq!(manifest["cells"][2], earlier_cell, "{manifest}");
+    assert_eq!(
+        manifest["cells"].as_array().map(Vec::len),
+        Some(3),
+        "{manifest}"
+    );
+    assert_eq!(
+        manifest["more_commands"],
+        serde_json::json!([earlier_command]),
+        "{manifest}"
+    );
     assert!(
         manifest["cells"][1]["error"]
             .as_str()

@@ -84,14 +84,64 @@ pub struct Cell {
     pub wall_s: f64,
 }
 
-/// `RUNS/sweep.json`: the command and every cell's state, rewritten at each change.
+/// `RUNS/sweep.json`: the command and every cell's state, rewritten at each change. Cells of
+/// earlier sweeps into the same directory that this grid does not hold follow this grid's, as they
+/// were, and those sweeps' commands are in `more_commands`: a sweep of some cells never drops
+/// another grid's record.
 #[derive(Serialize)]
 struct Manifest<'a> {
     command: Vec<String>,
     preset: Preset,
     epochs: Option<usize>,
     overrides: &'a [String],
-    cells: &'a [Cell],
+    cells: Vec<serde_json::Value>,
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    more_commands: &'a [serde_json::Value],
+}
+
+/// What an earlier `sweep.json` in the grid's directory holds beyond this grid.
+#[derive(Default)]
+struct Earlier {
+    /// Its cells that this grid does not hold, verbatim.
+    cells: Vec<serde_json::Value>,
+    /// Its command and its own `more_commands`, less this sweep's command.
+    commands: Vec<serde_json::Value>,
+}
+
+impl Earlier {
+    /// Reads `path` (none: nothing earlier). A manifest that does not parse is kept beside as
+    /// `sweep.json.unreadable` rather than overwritten, and said.
+    fn read(path: &Path, grid: &[Cell], command: &serde_json::Value) -> Earlier {
+        let Ok(text) = std::fs::read_to_string(path) else {
+            return Earlier::default();
+        };
+        let old: serde_json::Value = match serde_json::from_str(&text) {
+            Ok(v) => v,
+            Err(e) => {
+                let keep = path.with_extension("json.unreadable");
+                eprintln!(
+                    "sweep: {} does not parse ({e}); kept as {}, written anew",
+                    path.display(),
+                    keep.display()
+                );
+                let _ = std::fs::rename(path, &keep);
+                return Earlier::default();
+            }
+        };
+        let ours = |c: &serde_json::Value| grid.iter().any(|g| c["name"] == g.name.as_str());
+        let cells = old["cells"].as_array().into_iter().flatten();
+        let mut commands: Vec<serde_json::Value> = Vec::new();
+        let listed = old["more_commands"].as_array().into_iter().flatten();
+        for c in std::iter::once(&old["command"]).chain(listed) {
+            if !c.is_null() && c != command && !commands.contains(c) {
+                commands.push(c.clone());
+            }
+        }
+        Earlier {
+            cells: cells.filter(|c| !ours(c)).cloned().collect(),
+            commands,
+        }
+    }
 }
 
 /// What a fresh `fetchrl train` of one cell trains.
@@ -191,6 +241,8 @@ struct Sweep {
     jobs: Vec<Job>,
     /// The epochs a cell trains to (--epochs, else the preset's for the cell).
     targets: Vec<usize>,
+    /// Earlier sweeps' cells and commands in this directory, kept in the manifest.
+    earlier: Earlier,
     bar: ProgressBar,
 }
 
@@ -228,6 +280,8 @@ impl Sweep {
                 }
             }
         }
+        let command = serde_json::json!(std::env::args().collect::<Vec<_>>());
+        let earlier = Earlier::read(&args.out.join("sweep.json"), &cells, &command);
         let bar = ProgressBar::new(cells.len() as u64);
         bar.set_style(
             ProgressStyle::with_template("{elapsed_precise} [{bar:20}] {pos}/{len} cells  {msg}")
@@ -239,6 +293,7 @@ impl Sweep {
             cells,
             jobs: Vec::new(),
             targets,
+            earlier,
             bar,
         })
     }
@@ -248,12 +303,19 @@ impl Sweep {
     }
 
     fn write_manifest(&self) -> Result<()> {
+        let mut cells: Vec<serde_json::Value> = self
+            .cells
+            .iter()
+            .map(serde_json::to_value)
+            .collect::<Result<_, _>>()?;
+        cells.extend(self.earlier.cells.iter().cloned());
         let m = Manifest {
             command: std::env::args().collect(),
             preset: self.args.preset,
             epochs: self.args.epochs,
             overrides: &self.args.overrides,
-            cells: &self.cells,
+            cells,
+            more_commands: &self.earlier.commands,
         };
         let path = self.args.out.join("sweep.json");
         let tmp = path.with_extension("json.tmp");
