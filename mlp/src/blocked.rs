@@ -12,6 +12,26 @@ pub struct Packs {
     b: Vec<f32>,
 }
 
+/// The entry point our f32 kernels share (`avx2::gemm_f32`, `avx512::gemm_f32`): the contract of
+/// `matrixmultiply::sgemm`, plus packing buffers.
+pub type F32Gemm = unsafe fn(
+    &mut Packs,
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
 /// A register kernel: one `MR × NR` block of C from `KC`-deep panels.
 pub(crate) trait Kernel {
     /// Rows of C one call computes (one broadcast of A each per k).

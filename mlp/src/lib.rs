@@ -20,6 +20,7 @@ pub mod parallel;
 mod scalar;
 
 pub use activation::Activation;
+pub use blocked::F32Gemm;
 pub use matmul::{f32_kernel, set_own_f32_kernel, Matmul};
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};

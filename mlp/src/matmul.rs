@@ -157,8 +157,10 @@ impl Gemm {
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
             let own = match self.f32_kernel {
-                F32Kernel::Avx512 if avx512::worth_it(k, n) => Some(avx512::gemm_f32 as OwnGemm),
-                F32Kernel::Avx2 if avx2::worth_it(k, n) => Some(avx2::gemm_f32 as OwnGemm),
+                F32Kernel::Avx512 if avx512::worth_it(k, n) => {
+                    Some(avx512::gemm_f32 as crate::F32Gemm)
+                }
+                F32Kernel::Avx2 if avx2::worth_it(k, n) => Some(avx2::gemm_f32 as crate::F32Gemm),
                 _ => None,
             };
             if let Some(gemm) = own {
@@ -191,23 +193,3 @@ impl Gemm {
         unsafe { T::gemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
     }
 }
-
-/// The signature our f32 kernels share with `matrixmultiply::sgemm` (plus packing buffers).
-#[cfg(target_arch = "x86_64")]
-type OwnGemm = unsafe fn(
-    &mut crate::blocked::Packs,
-    usize,
-    usize,
-    usize,
-    f32,
-    *const f32,
-    isize,
-    isize,
-    *const f32,
-    isize,
-    isize,
-    f32,
-    *mut f32,
-    isize,
-    isize,
-);

@@ -40,23 +40,7 @@ enum Layout {
 }
 
 /// Either kernel's entry point (they share `matrixmultiply::sgemm`'s contract and `Packs`).
-type Gemm = unsafe fn(
-    &mut avx512::Packs,
-    usize,
-    usize,
-    usize,
-    f32,
-    *const f32,
-    isize,
-    isize,
-    *const f32,
-    isize,
-    isize,
-    f32,
-    *mut f32,
-    isize,
-    isize,
-);
+type Gemm = mlp::F32Gemm;
 
 #[allow(clippy::too_many_arguments)]
 fn check(
