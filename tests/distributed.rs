@@ -39,7 +39,7 @@ fn two_actors_learner_and_evaluator_solve_reach() {
             "--preset",
             "baselines",
             "--epochs",
-            "2",
+            "3",
             "--seed",
             "3",
             "--set",
@@ -61,16 +61,24 @@ fn two_actors_learner_and_evaluator_solve_reach() {
         .expect("train finishes");
     assert!(status.success(), "{}", train.output());
     let m = metrics(&dir);
-    assert_eq!(m.len(), 2, "{m:?}");
+    assert_eq!(m.len(), 3, "{m:?}");
     assert_eq!(
         m[1]["updates"], 1600,
         "the replay ratio holds whatever the actor count"
     );
     assert_eq!(m[1]["episodes"], 40);
-    let success = m[1]["success_rate"].as_f64().unwrap();
+    // Solved as the project defines it: one epoch's weights at >= 0.9 over 100 test episodes. A
+    // 20-episode test of the last epoch is too noisy to assert on (0.80 seen after 0.99 over 100 an
+    // epoch earlier): with two actors the episodes' order, and so the learning, is not repeatable.
+    // Of 16 runs (15 by hand, one in CI), epoch 1's test reached 0.9 in 3 and epoch 2's in 15: three
+    // epochs give the check three chances.
+    let solved = m
+        .iter()
+        .find(|e| e["solve"]["solved"].as_bool() == Some(true));
+    let check = solved.map(|e| &e["solve"]);
     assert!(
-        success >= 0.9,
-        "Reach with 2 actors: success {success}\n{}",
+        check.is_some_and(|c| c["episodes"] == 100 && c["success_rate"].as_f64() >= Some(0.9)),
+        "Reach with 2 actors not solved in 3 epochs: {m:?}\n{}",
         train.output()
     );
     // Both actors delivered episodes.
