@@ -23,6 +23,9 @@ pub struct ActorOptions {
     pub actor_id: u32,
     pub task: Task,
     pub reward_type: RewardType,
+    /// The share of episodes that start with the object in the gripper
+    /// ([`FetchEnv::set_grasped_starts`]).
+    pub grasped_starts: f64,
     /// Per-actor seed = run seed + actor index.
     pub seed: u64,
     pub envs: usize,
@@ -91,7 +94,11 @@ pub fn run(
         action_dim: fetch_env::ACTION_DIM,
     };
     let mut envs: Vec<FetchEnv> = (0..opts.envs.max(1))
-        .map(|_| FetchEnv::with_reward(opts.task, assets, opts.reward_type))
+        .map(|_| {
+            let mut env = FetchEnv::with_reward(opts.task, assets, opts.reward_type)?;
+            env.set_grasped_starts(opts.grasped_starts)?;
+            Ok::<_, fetch_env::EnvError>(env)
+        })
         .collect::<Result<_, _>>()?;
 
     // The first weights, however long the learner takes to start.

@@ -254,6 +254,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         actor_id,
         task: cfg.task,
         reward_type: cfg.reward_type,
+        grasped_starts: cfg.grasped_starts,
         seed: cfg.seed.wrapping_add(u64::from(actor_id)),
         envs: args.envs,
         noise_eps: cfg.agent.noise_eps,

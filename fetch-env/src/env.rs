@@ -30,6 +30,8 @@ struct Ids {
     grip_site: usize,
     /// Site `object0` and the qpos address of `object0:joint`, for tasks with an object.
     object: Option<(usize, usize)>,
+    /// The dof (qvel) address of `object0:joint`, for tasks with an object.
+    object_dof: Option<usize>,
     mocap_body: usize,
     /// qpos and qvel addresses of the last two `robot*` joints (the fingers), in joint order, as
     /// gymnasium-robotics' `robot_get_obs(...)[-2:]` takes them.
@@ -66,6 +68,9 @@ pub struct FetchEnv {
     height_offset: f64,
     goal: [f64; 3],
     elapsed: usize,
+    /// The share of `reset`s that start with the object in the gripper (see
+    /// [`FetchEnv::set_grasped_starts`]); 0, gymnasium's reset, unless set.
+    grasped_starts: f64,
     /// Jacobian scratch, 3 × nv each.
     jacp: Vec<f64>,
     jacr: Vec<f64>,
@@ -107,6 +112,7 @@ impl FetchEnv {
             height_offset: 0.0,
             goal: [0.0; 3],
             elapsed: 0,
+            grasped_starts: 0.0,
             jacp: vec![0.0; 3 * nv],
             jacr: vec![0.0; 3 * nv],
         };
@@ -162,6 +168,28 @@ impl FetchEnv {
     pub fn initial_gripper_xpos(&self) -> [f64; 3] {
         self.initial_gripper_xpos
     }
+    /// Makes a share `p` of the episodes `reset` starts begin with the object held between the
+    /// closed fingers at the grip site, the goal drawn as usual: Andrychowicz et al. (2017, §4)
+    /// start half of Pick-and-Place's training episodes so, because lifting is otherwise found
+    /// only by chance. For training only: a test episode must start as gymnasium's do (p = 0,
+    /// the default). Refused for a task whose gripper is blocked or that has no object, and for
+    /// p outside [0, 1].
+    pub fn set_grasped_starts(&mut self, p: f64) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(EnvError::BadInput(format!(
+                "grasped_starts = {p} is not a share in [0, 1]"
+            )));
+        }
+        if p > 0.0 && (!self.spec.has_object || self.spec.block_gripper) {
+            return Err(EnvError::BadInput(format!(
+                "grasped_starts = {p}: {} has no object the gripper can hold",
+                self.task
+            )));
+        }
+        self.grasped_starts = p;
+        Ok(())
+    }
+
     /// Seconds of simulated time per step.
     pub fn dt(&self) -> f64 {
         self.dt
@@ -218,6 +246,30 @@ impl FetchEnv {
         if let Some((_, adr)) = self.ids.object {
             self.sim.qpos_mut()[adr..adr + 2].copy_from_slice(&xy);
         }
+    }
+
+    /// Opens the fingers (they start shut), then closes them on the object while it is held at
+    /// the grip site (put back there, at rest and upright, before each substep), and lets it go:
+    /// the fingers come to rest against its faces whatever the geometry, as they would had the
+    /// policy grasped it. The arm holds still meanwhile (the action's deltas are zero).
+    fn grasp_object(&mut self) {
+        let (Some((_, adr)), Some(dof)) = (self.ids.object, self.ids.object_dof) else {
+            return;
+        };
+        for f in self.ids.finger_qpos {
+            self.sim.qpos_mut()[f] = FINGER_OPEN;
+        }
+        self.sim.forward();
+        let grip = self.sim.site_xpos(self.ids.grip_site);
+        self.apply_action([0.0, 0.0, 0.0, -1.0]);
+        for _ in 0..GRASP_SUBSTEPS {
+            let q = self.sim.qpos_mut();
+            q[adr..adr + 3].copy_from_slice(&grip);
+            q[adr + 3..adr + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+            self.sim.qvel_mut()[dof..dof + 6].fill(0.0);
+            self.sim.step();
+        }
+        self.sim.forward();
     }
 
     /// Object xy = gripper xy + U(±obj_range)², redrawn until at least 0.1 m from the gripper.
@@ -408,6 +460,10 @@ impl GoalEnv for FetchEnv {
         }
         self.sim.forward();
         self.goal = self.sample_goal();
+        // Drawn only when asked for, so p = 0 leaves gymnasium's random sequence as it is.
+        if self.grasped_starts > 0.0 && self.rng.gen::<f64>() < self.grasped_starts {
+            self.grasp_object();
+        }
         self.observe()
     }
 
@@ -457,15 +513,18 @@ impl GoalEnv for FetchEnv {
 fn resolve_ids(sim: &Simulation, spec: &TaskSpec) -> Result<Ids, EnvError> {
     let grip_site = sim.id(ObjKind::Site, "robot0:grip")?;
     let mocap_body = sim.id(ObjKind::Body, "robot0:mocap")?;
-    let object = if spec.has_object {
+    let (object, object_dof) = if spec.has_object {
         let site = sim.id(ObjKind::Site, "object0")?;
         let joint = sim.id(ObjKind::Joint, "object0:joint")?;
         if sim.joint_type(joint)? != JointType::Free {
             return Err(EnvError::Model("object0:joint is not a free joint".into()));
         }
-        Some((site, sim.joint_qpos_addr(joint)?))
+        (
+            Some((site, sim.joint_qpos_addr(joint)?)),
+            Some(sim.joint_dof_addr(joint)?),
+        )
     } else {
-        None
+        (None, None)
     };
     let robot_joints: Vec<usize> = (0..sim.njnt())
         .filter(|&j| sim.name(ObjKind::Joint, j).starts_with("robot"))
@@ -505,6 +564,7 @@ fn resolve_ids(sim: &Simulation, spec: &TaskSpec) -> Result<Ids, EnvError> {
     Ok(Ids {
         grip_site,
         object,
+        object_dof,
         mocap_body,
         finger_qpos,
         finger_dof,

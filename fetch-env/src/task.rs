@@ -112,6 +112,11 @@ pub const ROTATION_DELTA: [f64; 4] = [1.0, 0.0, 1.0, 0.0];
 pub const GRIPPER_START_OFFSET: [f64; 3] = [-0.498, 0.005, -0.431];
 /// Environment steps of settling after placing the mocap at start.
 pub const SETTLE_STEPS: usize = 10;
+/// Substeps the fingers get to close on the object of a grasped start (0.2 s of simulated time,
+/// the cost of 5 env steps): from wide open they rest on the 5 cm box (0.024 each) after ~90.
+pub const GRASP_SUBSTEPS: usize = 100;
+/// Each finger joint's upper limit (`range="0 0.05"` in robot.xml): wide open.
+pub const FINGER_OPEN: f64 = 0.05;
 /// Action dimension (dx, dy, dz, gripper).
 pub const ACTION_DIM: usize = 4;
 /// Goal dimension.

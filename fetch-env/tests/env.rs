@@ -174,3 +174,95 @@ fn compute_reward_matches_step_rewards() {
         "{rewards:?}"
     );
 }
+
+/// A grasped start, checked by physics rather than by our own numbers: the object starts at the
+/// grip site between fingers resting on its faces (not shut, not open), and what the policy then
+/// does with the gripper decides its fate — held shut it stays in the hand while the arm lifts,
+/// opened it drops to the table.
+#[test]
+fn grasped_starts_put_the_object_in_the_closed_hand() {
+    let assets = common::assets();
+    let mut env = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+    env.set_grasped_starts(1.0).unwrap();
+    let table = {
+        let mut plain = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+        plain.reset(Some(1)).achieved_goal[2]
+    };
+    let grip_to_object = |o: &fetch_env::GoalObs| {
+        let r = &o.observation[6..9];
+        (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt()
+    };
+    for seed in 0..5 {
+        let start = env.reset(Some(seed));
+        assert!(
+            grip_to_object(&start) < 0.01,
+            "seed {seed}: {:?}",
+            &start.observation[6..9]
+        );
+        assert!(
+            start.achieved_goal[2] > table + 0.1,
+            "seed {seed}: object not lifted"
+        );
+        // Each finger's opening: the 5 cm box's half-width less the fingers' pads, ~0.024.
+        for f in &start.observation[9..11] {
+            assert!((0.02..0.03).contains(f), "seed {seed}: finger at {f}");
+        }
+        // Shut and lifting: the object rises with the hand.
+        let mut last = start;
+        for _ in 0..10 {
+            last = env.step([0.0, 0.0, 1.0, -1.0]).obs;
+        }
+        assert!(
+            grip_to_object(&last) < 0.02,
+            "seed {seed}: dropped while lifting"
+        );
+        assert!(last.achieved_goal[2] > start.achieved_goal[2] + 0.05);
+        // Opened: it falls to the table.
+        env.reset(Some(seed));
+        for _ in 0..20 {
+            last = env.step([0.0, 0.0, 0.0, 1.0]).obs;
+        }
+        assert!(
+            (last.achieved_goal[2] - table).abs() < 0.01,
+            "seed {seed}: did not fall"
+        );
+    }
+}
+
+#[test]
+fn grasped_starts_keep_gymnasium_goals_and_are_refused_where_nothing_can_be_held() {
+    let assets = common::assets();
+    let mut plain = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+    let mut half = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+    half.set_grasped_starts(0.5).unwrap();
+    let mut grasped = 0;
+    for seed in 0..40 {
+        let (a, b) = (plain.reset(Some(seed)), half.reset(Some(seed)));
+        assert_eq!(
+            a.desired_goal, b.desired_goal,
+            "seed {seed}: the goal must not change"
+        );
+        if a.achieved_goal != b.achieved_goal {
+            grasped += 1;
+        }
+    }
+    assert!(
+        (8..=32).contains(&grasped),
+        "{grasped} of 40 grasped at p = 0.5"
+    );
+    half.set_grasped_starts(0.0).unwrap();
+    assert_eq!(
+        plain.reset(Some(3)),
+        half.reset(Some(3)),
+        "p = 0 is gymnasium's reset"
+    );
+    for p in [-0.1, 1.5, f64::NAN] {
+        assert!(half.set_grasped_starts(p).is_err(), "p = {p}");
+    }
+    for task in [Task::Reach, Task::Push, Task::Slide] {
+        let mut env = FetchEnv::new(task, &assets).unwrap();
+        let err = env.set_grasped_starts(0.5).unwrap_err().to_string();
+        assert!(err.contains(task.name()), "{err}");
+        env.set_grasped_starts(0.0).unwrap();
+    }
+}

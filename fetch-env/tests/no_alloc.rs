@@ -34,6 +34,10 @@ fn reset_and_step_allocate_nothing() {
     let assets = common::assets();
     for task in Task::ALL {
         let mut env = FetchEnv::new(task, &assets).unwrap();
+        if task == Task::PickAndPlace {
+            // Half the resets then grasp the object first.
+            env.set_grasped_starts(0.5).unwrap();
+        }
         env.reset(Some(0));
         env.step([0.0; 4]);
         let before = ALLOCATIONS.load(Ordering::SeqCst);

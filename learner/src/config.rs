@@ -68,6 +68,10 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Sparse (−1/0) or dense (−distance).
     pub reward_type: RewardType,
+    /// The share of training episodes that start with the object already in the closed gripper
+    /// (Pick-and-Place only; Andrychowicz et al. 2017 use 0.5). Test episodes never do. 0.
+    #[serde(default)]
+    pub grasped_starts: f64,
     pub agent: AgentConfig,
     pub replay: ReplayConfig,
     /// How the processes of a distributed run talk (every process reads it from config.toml, so
@@ -228,6 +232,7 @@ impl TrainConfig {
             eval_episodes: 10,
             checkpoint_every: 10,
             reward_type: RewardType::Sparse,
+            grasped_starts: 0.0,
             agent,
             replay: ReplayConfig::default(),
             transport: TransportConfig::default(),
@@ -321,6 +326,18 @@ impl TrainConfig {
             if v == 0 {
                 return Err(ConfigError::Invalid(format!("{name} must be positive")));
             }
+        }
+        if !(0.0..=1.0).contains(&self.grasped_starts) {
+            return Err(ConfigError::Invalid(format!(
+                "grasped_starts = {} is not a share in [0, 1]",
+                self.grasped_starts
+            )));
+        }
+        if self.grasped_starts > 0.0 && self.task != Task::PickAndPlace {
+            return Err(ConfigError::Invalid(format!(
+                "grasped_starts = {}: only pick_and_place has an object the gripper can hold, not {}",
+                self.grasped_starts, self.task
+            )));
         }
         if self.updates_per_episode > MAX_UPDATES_PER_EPISODE {
             return Err(ConfigError::Invalid(format!(
@@ -519,6 +536,17 @@ mod tests {
         assert!(r(&["agent.learning_rate=1"]).contains("learning_rate"));
         assert!(r(&["epochs"]).contains("section.field=value"));
         assert!(r(&["agent.input_dim=10"]).contains("input_dim"));
+        // Push's gripper is blocked: nothing to start holding.
+        assert!(r(&["grasped_starts=0.5"]).contains("only pick_and_place"));
+        let pnp = |v: &str| {
+            let sets = vec![format!("grasped_starts={v}")];
+            TrainConfig::resolve(Preset::Fast, Task::PickAndPlace, Algo::Ddpg, None, &sets)
+        };
+        assert_eq!(pnp("0.5").map(|c| c.grasped_starts).ok(), Some(0.5));
+        assert!(pnp("1.5")
+            .unwrap_err()
+            .to_string()
+            .contains("grasped_starts"));
         assert!(
             r(&["epochs=\"many\""]).contains("epochs")
                 || r(&["epochs=\"many\""]).contains("invalid")

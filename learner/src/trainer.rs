@@ -16,7 +16,10 @@ use crate::core::{Counters, LearnerCore};
 
 pub struct Trainer {
     pub(crate) core: LearnerCore,
+    /// The training episodes' env (grasped starts as configured).
     pub(crate) env: FetchEnv,
+    /// The test episodes' env: always gymnasium's reset.
+    test_env: FetchEnv,
     pub(crate) policy: Policy,
     episode: Episode,
     input: Vec<f32>,
@@ -39,7 +42,9 @@ pub struct TrainerTimes {
 
 impl Trainer {
     pub fn new(cfg: TrainConfig, assets: &Assets) -> Result<Self, crate::Error> {
-        let env = FetchEnv::with_reward(cfg.task, assets, cfg.reward_type)?;
+        let mut env = FetchEnv::with_reward(cfg.task, assets, cfg.reward_type)?;
+        env.set_grasped_starts(cfg.grasped_starts)?;
+        let test_env = FetchEnv::with_reward(cfg.task, assets, cfg.reward_type)?;
         let core = LearnerCore::new(cfg)?;
         let policy = core.agent.policy();
         Ok(Trainer {
@@ -47,6 +52,7 @@ impl Trainer {
             input: vec![0.0; core.cfg.agent.input_dim],
             core,
             env,
+            test_env,
             policy,
             solved: false,
             times: TrainerTimes::default(),
@@ -152,7 +158,7 @@ impl Trainer {
         let rule = self.core.cfg.solve.rule();
         rule.wants_check(self.solved, test).then(|| {
             rule.check(
-                &mut self.env,
+                &mut self.test_env,
                 &mut self.policy,
                 &self.core.norm,
                 &mut self.core.rng,
@@ -173,9 +179,9 @@ impl Trainer {
         prepare: impl FnOnce(&mut FetchEnv) -> R,
         observe: &mut dyn FnMut(&mut R, &mut FetchEnv, usize, bool),
     ) -> (EvalResult, R) {
-        let mut state = prepare(&mut self.env);
+        let mut state = prepare(&mut self.test_env);
         let r = evaluator::evaluate_observed(
-            &mut self.env,
+            &mut self.test_env,
             &mut self.policy,
             &self.core.norm,
             &mut self.core.rng,
@@ -190,7 +196,7 @@ impl Trainer {
     /// `episodes` deterministic test episodes with the seeds of `epoch`.
     pub fn evaluate(&mut self, epoch: usize, episodes: usize) -> EvalResult {
         evaluator::evaluate(
-            &mut self.env,
+            &mut self.test_env,
             &mut self.policy,
             &self.core.norm,
             &mut self.core.rng,

@@ -17,6 +17,7 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("eval_episodes", Ok("0")),
     ("checkpoint_every", Ok("0")),
     ("reward_type", Ok("\"shaped\"")),
+    ("grasped_starts", Ok("1.5")),
     ("agent.algo", Ok("\"ppo\"")),
     ("agent.input_dim", Ok("27")),
     ("agent.action_dim", Ok("3")),

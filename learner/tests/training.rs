@@ -193,3 +193,48 @@ fn every_damaged_checkpoint_file_is_refused_by_name_and_left_as_it_is() {
     checkpoint::restore(fresh.core_mut(), &good).unwrap();
     std::fs::remove_dir_all(&base).ok();
 }
+
+/// Grasped starts change the training episodes only: the run's data differ from a run without
+/// them, while every test episode still starts with the object on the table away from the hand.
+#[test]
+fn grasped_starts_shape_training_and_never_the_tests() {
+    let assets = assets();
+    let cfg = |share: f64| {
+        let mut c = tiny(Algo::Ddpg, 4);
+        c.task = Task::PickAndPlace;
+        c.agent.input_dim = Task::PickAndPlace.obs_dim() + fetch_env::GOAL_DIM;
+        c.grasped_starts = share;
+        c.validate().unwrap();
+        c
+    };
+    let mut plain = Trainer::new(cfg(0.0), &assets).unwrap();
+    let mut grasped = Trainer::new(cfg(1.0), &assets).unwrap();
+    let (a, b) = (
+        plain.run_epoch(|_, _| {}).unwrap(),
+        grasped.run_epoch(|_, _| {}).unwrap(),
+    );
+    assert_ne!(
+        a.critic_loss, b.critic_loss,
+        "the training episodes did not change"
+    );
+    let (_, starts) = grasped.evaluate_observed(
+        1,
+        4,
+        |_| Vec::new(),
+        &mut |starts: &mut Vec<f64>, env: &mut fetch_env::FetchEnv, _, _| {
+            if env.elapsed() == 0 {
+                let sim = env.simulation();
+                let site = |n| sim.id(mujoco::ObjKind::Site, n).unwrap();
+                let (o, g) = (
+                    sim.site_xpos(site("object0")),
+                    sim.site_xpos(site("robot0:grip")),
+                );
+                starts.push((0..3).map(|k| (o[k] - g[k]).powi(2)).sum::<f64>().sqrt());
+            }
+        },
+    );
+    assert_eq!(starts.len(), 4);
+    for d in starts {
+        assert!(d > 0.05, "a test episode started {d} m from the grip");
+    }
+}
