@@ -187,10 +187,14 @@ fn first_epochs(runs: &[&Run], level: f64) -> String {
 /// "epoch N after M min (solved/seeds)", medians over the seeds that were solved — by the one
 /// definition (`solve` in metrics.jsonl: 100 test episodes of one epoch ≥ 0.9).
 fn solved_at(runs: &[&Run]) -> String {
-    if runs
-        .iter()
-        .all(|r| r.epochs.iter().all(|m| m.solve.is_none()))
-    {
+    // A check runs once an epoch's own test reaches the bar; a run whose tests did and that
+    // holds no check was trained before the check existed (or with it off).
+    let unchecked = |r: &&Run| {
+        let bar = r.cfg.solve.success;
+        r.epochs.iter().all(|m| m.solve.is_none())
+            && (r.cfg.solve.episodes == 0 || r.epochs.iter().any(|m| m.success_rate >= bar))
+    };
+    if runs.iter().all(unchecked) {
         return "not checked (run predates the check)".into();
     }
     let (mut epochs, mut mins): (Vec<f64>, Vec<f64>) = runs
@@ -643,6 +647,17 @@ mod tests {
         assert_eq!(run_with(&[1.0; 4], 1.0).first_mean_at_least(0.5), None);
         assert_eq!(r.epoch_seconds(), Some(2.5));
         assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), Some(2.5));
+    }
+
+    #[test]
+    fn a_run_whose_tests_never_reached_the_bar_is_not_solved_rather_than_unchecked() {
+        let never = run_with(&[0.0, 0.3, 0.6], 1.0);
+        assert_eq!(solved_at(&[&never]), "not solved (0/1)");
+        let reached = run_with(&[0.0, 0.6, 0.9], 1.0);
+        assert_eq!(
+            solved_at(&[&reached]),
+            "not checked (run predates the check)"
+        );
     }
 
     #[test]
