@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use agents::Algo;
 use anyhow::{Context, Result};
 use clap::Args;
-use fetch_env::{Assets, Task};
+use fetch_env::{Assets, FetchEnv, Task};
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::{checkpoint, Preset, TrainConfig, Trainer};
 
@@ -355,22 +355,64 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     trainer.sync_policy();
     // Test seeds of an epoch past the run's own, so these episodes are new to it.
     let epoch = usize::MAX >> 24;
+    let mut split = GoalSplit::default();
     let r = match &args.video {
-        None => trainer.evaluate(epoch, args.episodes),
-        Some(path) => record(&mut trainer, epoch, &args, path)?,
+        None => {
+            let (r, ()) =
+                trainer.evaluate_observed(epoch, args.episodes, |_| (), &mut |_, env, i, s| {
+                    split.observe(env, i, s)
+                });
+            r
+        }
+        Some(path) => record(&mut trainer, epoch, &args, path, &mut split)?,
     };
-    println!(
-        "{}",
-        serde_json::json!({
-            "task": trainer.config().task,
-            "algo": trainer.config().agent.algo,
-            "epoch": trainer.counters().epoch,
-            "episodes": args.episodes,
-            "success_rate": r.success_rate,
-            "mean_final_distance": r.mean_final_distance,
-        })
-    );
+    let mut out = serde_json::json!({
+        "task": trainer.config().task,
+        "algo": trainer.config().agent.algo,
+        "epoch": trainer.counters().epoch,
+        "episodes": args.episodes,
+        "success_rate": r.success_rate,
+        "mean_final_distance": r.mean_final_distance,
+    });
+    if trainer.config().task.spec().target_in_the_air && trainer.config().task.spec().has_object {
+        out["goal_in_the_air"] = split.of(true);
+        out["goal_on_the_table"] = split.of(false);
+    }
+    println!("{out}");
     Ok(())
+}
+
+/// Each test episode's goal (in the air or on the table) and final success: Pick-and-Place's
+/// success split so says whether a policy lifts at all, or only pushes.
+#[derive(Debug, Default)]
+struct GoalSplit {
+    /// Per episode: (goal in the air, success at the last step seen).
+    episodes: Vec<(bool, bool)>,
+}
+
+impl GoalSplit {
+    /// Called after each reset and step of test episode `i`.
+    fn observe(&mut self, env: &FetchEnv, i: usize, success: bool) {
+        match self.episodes.get_mut(i) {
+            Some(e) => e.1 = success,
+            None => self.episodes.push((env.goal_in_the_air(), success)),
+        }
+    }
+
+    /// {"episodes", "success_rate"} of the episodes whose goal is (or is not) in the air.
+    fn of(&self, air: bool) -> serde_json::Value {
+        let (n, ok) = self
+            .episodes
+            .iter()
+            .filter(|e| e.0 == air)
+            .fold((0usize, 0usize), |(n, ok), e| {
+                (n + 1, ok + usize::from(e.1))
+            });
+        serde_json::json!({
+            "episodes": n,
+            "success_rate": if n == 0 { None } else { Some(ok as f64 / n as f64) },
+        })
+    }
 }
 
 /// The test episodes of `eval`, rendered into a video as they run.
@@ -379,6 +421,7 @@ fn record(
     epoch: usize,
     args: &EvalArgs,
     path: &Path,
+    split: &mut GoalSplit,
 ) -> Result<learner::EvalResult> {
     let size = args.video_size;
     anyhow::ensure!(
@@ -394,6 +437,7 @@ fn record(
               env,
               episode,
               success| {
+            split.observe(env, episode, success);
             if let Ok((renderer, video)) = state {
                 let t = std::time::Instant::now();
                 let frame = env.render(renderer);

@@ -90,6 +90,7 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     );
     let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     assert!(e["success_rate"].as_f64().unwrap() >= 0.7, "{e}");
+    assert!(e.get("goal_in_the_air").is_none(), "Reach has no object to lift: {e}");
 
     let resumed = fetchrl(&["train", "--resume", d, "--epochs", "3", "--quiet"]);
     assert!(
@@ -276,5 +277,65 @@ fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again
     let s2: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
     assert_eq!(s2["seeds"][0]["wall_s"], seed["wall_s"], "measured again");
     assert!(String::from_utf8_lossy(&again.stderr).contains("already measured"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Pick-and-Place's eval splits its test episodes by where the goal is: the two parts add up to
+/// the episodes and the success rate, and about half the goals are in the air (gymnasium's
+/// draw). Reach has no such split (the learning test above checks).
+#[test]
+fn pick_and_place_eval_splits_success_by_goal_height() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-pnp-eval-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let tiny = [
+        "--set",
+        "episodes_per_epoch=2",
+        "--set",
+        "updates_per_episode=2",
+        "--set",
+        "agent.batch_size=32",
+        "--set",
+        "agent.hidden=[16]",
+        "--set",
+        "eval_episodes=2",
+    ];
+    let mut args = vec![
+        "train",
+        "--single-process",
+        "--task",
+        "pick_and_place",
+        "--epochs",
+        "1",
+        "--out",
+        d,
+        "--quiet",
+        "--set",
+        "grasped_starts=0.5",
+    ];
+    args.extend_from_slice(&tiny);
+    let out = fetchrl(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = fetchrl(&["eval", "--checkpoint", d, "--episodes", "60"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("eval JSON");
+    let part = |k: &str| {
+        let n = v[k]["episodes"].as_u64().expect(k);
+        (n, v[k]["success_rate"].as_f64().unwrap_or(0.0) * n as f64)
+    };
+    let ((air, air_ok), (table, table_ok)) = (part("goal_in_the_air"), part("goal_on_the_table"));
+    assert_eq!(air + table, 60, "{v}");
+    assert!((15..=45).contains(&air), "{air} of 60 goals in the air");
+    let all = v["success_rate"].as_f64().unwrap() * 60.0;
+    assert!((air_ok + table_ok - all).abs() < 1e-6, "{v}");
+    let out = fetchrl(&["eval", "--checkpoint", d, "--episodes", "0"]);
+    assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }

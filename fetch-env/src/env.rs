@@ -198,6 +198,11 @@ impl FetchEnv {
     pub fn goal(&self) -> [f64; 3] {
         self.goal
     }
+    /// Whether the current goal is for an object above the table (Pick-and-Place draws half its
+    /// goals so): reachable only by lifting it. Never for Reach, which has no object.
+    pub fn goal_in_the_air(&self) -> bool {
+        self.spec.has_object && self.spec.target_in_the_air && self.goal[2] > self.height_offset
+    }
     /// Steps taken since the last reset.
     pub fn elapsed(&self) -> usize {
         self.elapsed

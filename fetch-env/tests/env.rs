@@ -266,3 +266,28 @@ fn grasped_starts_keep_gymnasium_goals_and_are_refused_where_nothing_can_be_held
         env.set_grasped_starts(0.0).unwrap();
     }
 }
+
+#[test]
+fn half_of_pick_and_place_goals_are_in_the_air_and_no_other_task_has_any() {
+    let assets = common::assets();
+    let mut env = FetchEnv::new(Task::PickAndPlace, &assets).unwrap();
+    let table = env.reset(Some(0)).achieved_goal[2];
+    let mut air = 0;
+    for seed in 0..200 {
+        let goal = env.reset(Some(seed)).desired_goal;
+        assert_eq!(
+            env.goal_in_the_air(),
+            goal[2] > table + 1e-9,
+            "seed {seed}: {goal:?}"
+        );
+        air += usize::from(env.goal_in_the_air());
+    }
+    assert!((70..=130).contains(&air), "{air} of 200 in the air");
+    for task in [Task::Reach, Task::Push, Task::Slide] {
+        let mut env = FetchEnv::new(task, &assets).unwrap();
+        assert!((0..20).all(|s| {
+            env.reset(Some(s));
+            !env.goal_in_the_air()
+        }));
+    }
+}
