@@ -383,9 +383,19 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
                     "curve runs (machine shared: not a speed figure)".to_string(),
                 ),
             };
+            // Totals of the runs of the timed preset(s): a paper-preset run's 400 epochs are
+            // not a fast-preset run's 300 (each has its row in the results table).
+            let timed_presets: Vec<Preset> = timed
+                .keys()
+                .filter(|(_, t, a)| *t == task && *a == algo)
+                .map(|k| k.0)
+                .collect();
+            let of_cell = |(p, t, a): &(Preset, Task, Algo)| {
+                *t == task && *a == algo && (timed_presets.is_empty() || timed_presets.contains(p))
+            };
             let mut totals: Vec<f64> = curves
                 .iter()
-                .filter(|((_, t, a), _)| *t == task && *a == algo)
+                .filter(|(k, _)| of_cell(k))
                 .flat_map(|(_, rs)| {
                     rs.iter()
                         .filter_map(|r| r.epochs.last().map(|m| m.wall_s / 60.0))
@@ -393,7 +403,7 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
                 .collect();
             let total_epochs = curves
                 .iter()
-                .filter(|((_, t, a), _)| *t == task && *a == algo)
+                .filter(|(k, _)| of_cell(k))
                 .flat_map(|(_, rs)| rs.iter().filter_map(|r| r.epochs.last().map(|m| m.epoch)))
                 .max();
             out.push(Timing {
@@ -680,5 +690,16 @@ mod tests {
         let (s, from) = push_ddpg(&without);
         assert_eq!(s, Some(9.0));
         assert!(from.starts_with("curve runs"), "{from}");
+        // A paper-preset curve beside the fast one: the fast-preset timing's total is the fast
+        // runs' alone (4 epochs, the last at 3 + 3 × 9 = 30 s), not a median with the paper run's.
+        let mut paper = run_with(&[0.5; 8], 30.0);
+        paper.cfg = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
+        let both = [run_with(&[0.5; 4], 9.0), paper];
+        let t = timings(&group(&both), &group(&timed));
+        let row = t
+            .iter()
+            .find(|t| t.task == Task::Push && t.algo == Algo::Ddpg)
+            .unwrap();
+        assert_eq!((row.total_min, row.total_epochs), (Some(0.5), Some(4)));
     }
 }
