@@ -90,7 +90,10 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     );
     let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     assert!(e["success_rate"].as_f64().unwrap() >= 0.7, "{e}");
-    assert!(e.get("goal_in_the_air").is_none(), "Reach has no object to lift: {e}");
+    assert!(
+        e.get("goal_in_the_air").is_none(),
+        "Reach has no object to lift: {e}"
+    );
 
     let resumed = fetchrl(&["train", "--resume", d, "--epochs", "3", "--quiet"]);
     assert!(
