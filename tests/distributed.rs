@@ -18,6 +18,39 @@ const TINY: &[&str] = &[
     "grpc.bind=127.0.0.1:0",
 ];
 
+/// The learner's gRPC status (its address from `grpc.addr`): per-actor episode counts, which the
+/// shared-memory status does not carry.
+struct StatusClient(grpc::Client);
+
+impl StatusClient {
+    fn new(dir: &std::path::Path) -> StatusClient {
+        let addr = std::fs::read_to_string(dir.join("grpc.addr")).expect("grpc.addr");
+        StatusClient(grpc::Client::connect(addr.trim(), None).expect("gRPC status"))
+    }
+
+    /// Episodes the learner has stored from actor `id`, over all its lives.
+    fn episodes_of(&mut self, id: u32) -> u64 {
+        let s = self.0.status().expect("status");
+        s.actors
+            .iter()
+            .find(|a| a.id == id)
+            .map_or(0, |a| a.episodes)
+    }
+
+    fn wait_for_episodes_of(&mut self, id: u32, at_least: u64, limit: Duration) {
+        let deadline = std::time::Instant::now() + limit;
+        let mut seen = 0;
+        while std::time::Instant::now() < deadline {
+            seen = self.episodes_of(id);
+            if seen >= at_least {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        panic!("actor {id}: {seen} episodes stored, not {at_least}, within {limit:?}");
+    }
+}
+
 fn role(dir: &std::path::Path, run_hex: &str, role: &str, extra: &[&str], log: &str) -> Proc {
     let d = dir.to_str().unwrap();
     let mut args = vec![role, "--run-dir", d, "--run-id", run_hex];
@@ -107,10 +140,13 @@ fn a_killed_actor_leaves_training_going_and_a_restarted_one_rejoins() {
     // Training goes on with actor 1 alone.
     let after_kill = watch.wait_until(Duration::from_secs(60), |t| t.epoch >= s.epoch + 3);
     assert_eq!(after_kill.rejected, 0);
-    // A restarted actor 0 gets the current weights at once and delivers again.
+    // A restarted actor 0 gets the current weights at once and delivers again. Waited on by its
+    // own count at the learner (gRPC status, per actor id): the run's total grows with actor 1
+    // alone, so a slow start on a busy machine once let the total pass with none from actor 0.
+    let mut status = StatusClient::new(&dir);
+    let killed_had = status.episodes_of(0);
     let mut a0b = role(&dir, &hex, "actor", &["--actor-id", "0"], "actor-0b.log");
-    let before = after_kill.episodes;
-    watch.wait_until(Duration::from_secs(60), |t| t.episodes >= before + 12);
+    status.wait_for_episodes_of(0, killed_had + 3, Duration::from_secs(120));
     a0b.signal(libc::SIGTERM);
     assert!(
         a0b.wait_for(Duration::from_secs(20))
