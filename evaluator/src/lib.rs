@@ -61,7 +61,8 @@ pub struct SolveRule {
 /// The outcome of a solve check (in `metrics.jsonl` as `"solve"`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SolveCheck {
-    /// Test episodes of the check: the epoch's own and as many more as the rule asks.
+    /// Test episodes of the check: the epoch's own and as many more as the rule asks, or fewer
+    /// when it stopped once it could no longer pass.
     pub episodes: usize,
     pub success_rate: f64,
     pub solved: bool,
@@ -77,7 +78,8 @@ impl SolveRule {
 
     /// The check of an epoch whose own test gave `test` over `test_episodes`: the episodes after
     /// those, up to the rule's count, with the same epoch's test seeds; returns the episodes and
-    /// the result over all of them.
+    /// the result over all of them. A check that can no longer pass stops there (11 failures of
+    /// 100 at 0.9): a failing check then costs about half, and a passing one runs in full.
     #[allow(clippy::too_many_arguments)]
     pub fn check(
         &self,
@@ -91,40 +93,59 @@ impl SolveRule {
         scratch: &mut Episode,
     ) -> (usize, EvalResult) {
         let total = self.episodes.max(test_episodes);
-        let more = evaluate_episodes(
-            env,
-            policy,
-            norm,
-            rng,
-            epoch,
-            test_episodes..total,
-            scratch,
-            &mut |_, _, _| {},
-        );
-        let (n0, n1) = (test_episodes as f64, (total - test_episodes) as f64);
+        let n0 = test_episodes as f64;
         // Counts, so that 90 of 100 is exactly 0.9 (a weighted mean of rates may round below).
-        let successes = (test.success_rate * n0).round() + (more.success_rate * n1).round();
-        let all = EvalResult {
-            success_rate: successes / total as f64,
-            mean_final_distance: (test.mean_final_distance * n0 + more.mean_final_distance * n1)
-                / total as f64,
+        let test_successes = (test.success_rate * n0).round() as usize;
+        let more_failures = self
+            .failures_allowed(total)
+            .checked_sub(test_episodes - test_successes.min(test_episodes));
+        let (ran, more) = match more_failures {
+            Some(allowed) => evaluate_episodes(
+                env,
+                policy,
+                norm,
+                rng,
+                epoch,
+                test_episodes..total,
+                allowed,
+                scratch,
+                &mut |_, _, _| {},
+            ),
+            // The epoch's own test already failed more than the bar allows.
+            None => (0, EvalResult::default()),
         };
-        (total, all)
+        let n1 = ran as f64;
+        let episodes = test_episodes + ran;
+        let successes = test_successes as f64 + (more.success_rate * n1).round();
+        let all = EvalResult {
+            success_rate: successes / episodes.max(1) as f64,
+            mean_final_distance: (test.mean_final_distance * n0 + more.mean_final_distance * n1)
+                / episodes.max(1) as f64,
+        };
+        (episodes, all)
     }
 
-    /// The check's record, `wall_s` being the run's seconds when it ended.
+    /// How many of `total` episodes may fail with the run still at the bar.
+    fn failures_allowed(&self, total: usize) -> usize {
+        // 1e-9: 0.9 × 100 is 90.00000000000001 in f64, and 90 successes pass.
+        let needed = (self.success * total as f64 - 1e-9).ceil().max(0.0) as usize;
+        total - needed.min(total)
+    }
+
+    /// The check's record, `wall_s` being the run's seconds when it ended. A check that stopped
+    /// early (fewer episodes than the rule's) did not pass.
     pub fn outcome(&self, (episodes, r): (usize, EvalResult), wall_s: f64) -> SolveCheck {
         SolveCheck {
             episodes,
             success_rate: r.success_rate,
-            solved: r.success_rate >= self.success,
+            solved: episodes >= self.episodes && r.success_rate >= self.success,
             wall_s,
         }
     }
 }
 
 /// Result of a batch of deterministic test episodes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EvalResult {
     pub success_rate: f64,
     pub mean_final_distance: f64,
@@ -166,10 +187,24 @@ pub fn evaluate_observed(
     scratch: &mut Episode,
     observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
 ) -> EvalResult {
-    evaluate_episodes(env, policy, norm, rng, epoch, 0..episodes, scratch, observe)
+    let all = usize::MAX;
+    evaluate_episodes(
+        env,
+        policy,
+        norm,
+        rng,
+        epoch,
+        0..episodes,
+        all,
+        scratch,
+        observe,
+    )
+    .1
 }
 
-/// Test episodes `range` of `epoch` (each index has its own seed, so a range continues a test).
+/// Test episodes `range` of `epoch` (each index has its own seed, so a range continues a test),
+/// stopping after the episode that fails for the `max_failures + 1`-th time; returns how many ran
+/// and the result over those.
 #[allow(clippy::too_many_arguments)]
 fn evaluate_episodes(
     env: &mut FetchEnv,
@@ -178,12 +213,12 @@ fn evaluate_episodes(
     rng: &mut rand_pcg::Pcg64,
     epoch: usize,
     range: std::ops::Range<usize>,
+    max_failures: usize,
     scratch: &mut Episode,
     observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
-) -> EvalResult {
+) -> (usize, EvalResult) {
     let mut input = vec![0.0f32; norm.input_dim()];
-    let (mut successes, mut dist) = (0usize, 0.0);
-    let episodes = range.len();
+    let (mut ran, mut successes, mut dist) = (0usize, 0usize, 0.0);
     for i in range {
         dist += run_episode_observed(
             env,
@@ -197,13 +232,18 @@ fn evaluate_episodes(
             &mut actor::EpisodeTimes::default(),
             &mut |env, success| observe(env, i, success),
         );
+        ran += 1;
         successes += usize::from(scratch.final_success());
+        if ran - successes > max_failures {
+            break;
+        }
     }
-    let n = episodes.max(1) as f64;
-    EvalResult {
+    let n = ran.max(1) as f64;
+    let r = EvalResult {
         success_rate: successes as f64 / n,
         mean_final_distance: dist / n,
-    }
+    };
+    (ran, r)
 }
 
 #[derive(Debug, Clone)]

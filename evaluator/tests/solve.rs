@@ -2,7 +2,7 @@
 //! 10-episode test plus the check's 90 is exactly the 100-episode test of those weights.
 
 use agents::{Agent, AgentConfig, Algo};
-use evaluator::{evaluate, EvalResult, SolveRule};
+use evaluator::{evaluate, evaluate_observed, EvalResult, SolveRule};
 use fetch_env::{Assets, FetchEnv, Task};
 use rand::SeedableRng;
 use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
@@ -41,9 +41,10 @@ fn a_check_after_the_epochs_test_equals_one_test_of_all_its_episodes() {
     let own = test(10);
     let whole = test(40);
 
+    // At 0.0 no failure ends the check early: it runs all 40.
     let rule = SolveRule {
         episodes: 40,
-        success: 0.0001,
+        success: 0.0,
     };
     let (episodes, all) = rule.check(
         &mut env,
@@ -94,4 +95,75 @@ fn ninety_of_a_hundred_is_solved_and_a_solved_run_is_not_checked_again() {
     let c = rule.outcome((100, rate((9.0 + 81.0) / 100.0)), 12.5);
     assert!(c.solved && c.episodes == 100 && c.wall_s == 12.5);
     assert!(!rule.outcome((100, rate(0.89)), 1.0).solved);
+    // A check that stopped early did not pass, whatever the rate over the episodes it ran.
+    assert!(!rule.outcome((60, rate(0.95)), 1.0).solved);
+}
+
+#[test]
+fn a_check_that_can_no_longer_pass_stops_at_the_failure_that_decides_it() {
+    let assets = Assets::locate().expect("Fetch assets (scripts/setup.sh)");
+    let task = Task::Reach;
+    let mut env = FetchEnv::new(task, &assets).unwrap();
+    let shape = EpisodeShape {
+        steps: fetch_env::MAX_EPISODE_STEPS,
+        obs_dim: task.obs_dim(),
+        goal_dim: fetch_env::GOAL_DIM,
+        action_dim: fetch_env::ACTION_DIM,
+    };
+    let mut cfg = AgentConfig::baselines(Algo::Ddpg);
+    cfg.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
+    cfg.action_dim = fetch_env::ACTION_DIM;
+    cfg.hidden = vec![32];
+    let mut policy = Agent::new(cfg, 5).unwrap().policy();
+    let norm = Normalizers::new(&shape, &ReplayConfig::default());
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    let mut scratch = Episode::with_shape(shape);
+    let (epoch, total, own_n) = (3, 40, 10);
+    // Each episode's outcome, from one plain test of all 40 (the last is_success it reported).
+    let mut success = vec![false; total];
+    evaluate_observed(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut rng,
+        epoch,
+        total,
+        &mut scratch,
+        &mut |_, i, s| success[i] = s,
+    );
+    let failures_at: Vec<usize> = (0..total).filter(|&i| !success[i]).collect();
+    let own_failures = failures_at.iter().filter(|&&i| i < own_n).count();
+    // A bar that leaves room for the epoch's own failures and 3 more: the check must stop right
+    // after the 4th failure past its own test.
+    let allowed = own_failures + 3;
+    let decisive = *failures_at
+        .get(allowed)
+        .expect("an untrained policy fails more than that in 40 Reach episodes");
+    let rule = SolveRule {
+        episodes: total,
+        success: (total - allowed) as f64 / total as f64,
+    };
+    let own = evaluate(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut rng,
+        epoch,
+        own_n,
+        &mut scratch,
+    );
+    let (episodes, r) = rule.check(
+        &mut env,
+        &mut policy,
+        &norm,
+        &mut rng,
+        epoch,
+        &own,
+        own_n,
+        &mut scratch,
+    );
+    assert_eq!(episodes, decisive + 1, "failures at {failures_at:?}");
+    let successes = (0..episodes).filter(|&i| success[i]).count();
+    assert!((r.success_rate - successes as f64 / episodes as f64).abs() < 1e-12);
+    assert!(!rule.outcome((episodes, r), 0.0).solved);
 }
