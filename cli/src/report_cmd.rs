@@ -129,13 +129,66 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
     Ok(runs)
 }
 
-/// Runs of one preset, task and algorithm (its seeds).
-pub type Groups<'a> = BTreeMap<(Preset, Task, Algo), Vec<&'a Run>>;
+/// What a group's runs were trained with: the preset, and the share of grasped starts — a
+/// change to the task's start states, so runs with it never share a row or a curve with runs
+/// without.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Setup {
+    pub preset: Preset,
+    /// `grasped_starts` in thousandths (a share in [0, 1] as an orderable key).
+    grasped_permille: u16,
+}
+
+impl Setup {
+    pub fn of(cfg: &TrainConfig) -> Self {
+        Setup {
+            preset: cfg.preset,
+            grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
+        }
+    }
+
+    /// The name in figure files: `fast`, `fast-grasped500`.
+    pub fn slug(&self) -> String {
+        match self.grasped_permille {
+            0 => self.preset.to_string(),
+            g => format!("{}-grasped{g}", self.preset),
+        }
+    }
+
+    /// The name in captions: `fast preset`, `fast preset, grasped starts 0.5`.
+    pub fn title(&self) -> String {
+        match self.grasped_permille {
+            0 => format!("{} preset", self.preset),
+            _ => format!("{} preset, {}", self.preset, self.grasped()),
+        }
+    }
+
+    fn grasped(&self) -> String {
+        format!(
+            "grasped starts {}",
+            f64::from(self.grasped_permille) / 1000.0
+        )
+    }
+}
+
+impl std::fmt::Display for Setup {
+    /// `fast`, or `fast, grasped starts 0.5`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.preset)?;
+        if self.grasped_permille > 0 {
+            write!(f, ", {}", self.grasped())?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs of one setup, task and algorithm (its seeds).
+pub type Groups<'a> = BTreeMap<(Setup, Task, Algo), Vec<&'a Run>>;
 
 fn group(runs: &[Run]) -> Groups<'_> {
     let mut g: Groups = BTreeMap::new();
     for r in runs.iter().filter(|r| !r.epochs.is_empty()) {
-        g.entry((r.cfg.preset, r.cfg.task, r.cfg.agent.algo))
+        g.entry((Setup::of(&r.cfg), r.cfg.task, r.cfg.agent.algo))
             .or_default()
             .push(r);
     }
@@ -147,7 +200,7 @@ pub const ALGOS: [Algo; 3] = [Algo::Ddpg, Algo::Td3, Algo::Sac];
 
 /// One line of the results table.
 struct Row {
-    preset: Preset,
+    setup: Setup,
     task: Task,
     algo: Algo,
     seeds: Vec<u64>,
@@ -217,7 +270,7 @@ fn solved_at(runs: &[&Run]) -> String {
 fn rows(groups: &Groups) -> Vec<Row> {
     groups
         .iter()
-        .map(|(&(preset, task, algo), runs)| {
+        .map(|(&(setup, task, algo), runs)| {
             let evals: Vec<(f64, usize)> = runs.iter().filter_map(|r| r.eval).collect();
             let success = if evals.is_empty() {
                 let last: Vec<String> = runs
@@ -264,7 +317,7 @@ fn rows(groups: &Groups) -> Vec<Row> {
                 })
                 .collect();
             Row {
-                preset,
+                setup,
                 task,
                 algo,
                 seeds: runs.iter().map(|r| r.cfg.seed).collect(),
@@ -314,7 +367,7 @@ const RESULT_HEADER: [&str; 15] = [
 
 fn result_cells(r: &Row) -> [String; 15] {
     [
-        r.preset.to_string(),
+        r.setup.to_string(),
         r.task.to_string(),
         r.algo.to_string(),
         r.seeds
@@ -354,7 +407,7 @@ fn presets_of(g: &Groups, task: Task, algo: Algo) -> String {
     let names: Vec<String> = g
         .keys()
         .filter(|(_, t, a)| *t == task && *a == algo)
-        .map(|(p, _, _)| p.to_string())
+        .map(|(s, _, _)| s.to_string())
         .collect();
     format!("{} preset", names.join(" + "))
 }
@@ -367,7 +420,7 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
                 let mut v: Vec<f64> = g
                     .iter()
                     .filter(|((p, t, a), _)| {
-                        *t == task && *a == algo && (!paper_only || *p == Preset::Paper)
+                        *t == task && *a == algo && (!paper_only || p.preset == Preset::Paper)
                     })
                     .flat_map(|(_, rs)| rs.iter().filter_map(|r| r.epoch_seconds()))
                     .collect();
@@ -383,15 +436,15 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
                     "curve runs (machine shared: not a speed figure)".to_string(),
                 ),
             };
-            // Totals of the runs of the timed preset(s): a paper-preset run's 400 epochs are
+            // Totals of the runs of the timed setup(s): a paper-preset run's 400 epochs are
             // not a fast-preset run's 300 (each has its row in the results table).
-            let timed_presets: Vec<Preset> = timed
+            let timed_setups: Vec<Setup> = timed
                 .keys()
                 .filter(|(_, t, a)| *t == task && *a == algo)
                 .map(|k| k.0)
                 .collect();
-            let of_cell = |(p, t, a): &(Preset, Task, Algo)| {
-                *t == task && *a == algo && (timed_presets.is_empty() || timed_presets.contains(p))
+            let of_cell = |(s, t, a): &(Setup, Task, Algo)| {
+                *t == task && *a == algo && (timed_setups.is_empty() || timed_setups.contains(s))
             };
             let mut totals: Vec<f64> = curves
                 .iter()
@@ -515,21 +568,28 @@ pub fn run(args: ReportArgs) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("the font for the figure labels could not be parsed"))?;
 
     let mut images: Vec<(String, String)> = Vec::new();
-    let presets: Vec<Preset> = {
-        let mut p: Vec<Preset> = groups.keys().map(|k| k.0).collect();
-        p.dedup();
-        p
+    let setups: Vec<Setup> = {
+        let mut v: Vec<Setup> = groups.keys().map(|k| k.0).collect();
+        v.dedup();
+        v
     };
-    for &preset in &presets {
-        let name = format!("success-{preset}");
-        figures::success_grid(&groups, preset, &args.out, &name)?;
-        images.push((name, format!("Success rate against epoch, {preset} preset: median over seeds, min–max band (the study's Figures 2–5)")));
-        for task in TASKS {
-            if groups.keys().any(|k| k.0 == preset && k.1 == task) {
-                let name = format!("success-{preset}-{task}");
-                figures::success_task(&groups, preset, task, &args.out, &name)?;
-                images.push((name, format!("{task}, {preset} preset")));
-            }
+    for &setup in &setups {
+        let tasks: Vec<Task> = TASKS
+            .into_iter()
+            .filter(|&t| groups.keys().any(|k| k.0 == setup && k.1 == t))
+            .collect();
+        let slug = setup.slug();
+        // The 2×2 grid where the setup spans tasks; one that exists for one task (grasped
+        // starts: Pick-and-Place) gets that task's figure alone.
+        if tasks.len() > 1 {
+            let name = format!("success-{slug}");
+            figures::success_grid(&groups, setup, &args.out, &name)?;
+            images.push((name, format!("Success rate against epoch, {}: median over seeds, min–max band (the study's Figures 2–5)", setup.title())));
+        }
+        for task in tasks {
+            let name = format!("success-{slug}-{task}");
+            figures::success_task(&groups, setup, task, &args.out, &name)?;
+            images.push((name, format!("{task}, {}", setup.title())));
         }
     }
     let times = timings(&groups, &timed);
@@ -701,5 +761,34 @@ mod tests {
             .find(|t| t.task == Task::Push && t.algo == Algo::Ddpg)
             .unwrap();
         assert_eq!((row.total_min, row.total_epochs), (Some(0.5), Some(4)));
+    }
+
+    #[test]
+    fn grasped_starts_runs_are_a_group_of_their_own() {
+        let plain = run_with(&[0.5; 4], 9.0);
+        let mut grasped = run_with(&[0.9; 4], 9.0);
+        grasped.cfg.grasped_starts = 0.5;
+        let runs = [plain, grasped];
+        let g = group(&runs);
+        let names: Vec<(String, String, usize)> = g
+            .iter()
+            .map(|((s, _, _), rs)| (s.to_string(), s.slug(), rs.len()))
+            .collect();
+        assert_eq!(
+            names,
+            [
+                ("fast".to_string(), "fast".to_string(), 1),
+                (
+                    "fast, grasped starts 0.5".to_string(),
+                    "fast-grasped500".to_string(),
+                    1
+                ),
+            ]
+        );
+        let table: Vec<String> = rows(&g)
+            .iter()
+            .map(|r| result_cells(r)[0].clone())
+            .collect();
+        assert_eq!(table, ["fast", "fast, grasped starts 0.5"]);
     }
 }

@@ -35,7 +35,10 @@ for cfg in glob.glob("results/study/*/config.toml"):
     if os.path.getsize(os.path.join(os.path.dirname(cfg), "metrics.jsonl")) == 0:
         continue
     c = tomllib.load(open(cfg, "rb"))
-    groups.add((c["preset"], c["task"], c["agent"]["algo"]))
+    # Runs with grasped starts are a group of their own (another start-state distribution).
+    g = c.get("grasped_starts", 0.0)
+    setup = c["preset"] + (f", grasped starts {g}" if g > 0 else "")
+    groups.add((setup, c["task"], c["agent"]["algo"]))
 body = re.search(r"<body([^>]*)>", open(os.path.join(work, "dom.html")).read()).group(1)
 attr = dict(re.findall(r'data-([a-z-]+)="(\d+)"', body))
 pngs = sorted(glob.glob(os.path.join(rep, "*.png")))

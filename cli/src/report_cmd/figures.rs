@@ -5,11 +5,10 @@ use std::path::Path;
 use agents::Algo;
 use anyhow::{anyhow, Result};
 use fetch_env::Task;
-use learner::Preset;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{study, Groups, Timing, ALGOS, TASKS};
+use super::{study, Groups, Setup, Timing, ALGOS, TASKS};
 
 /// Trailing mean window of the curves: the same 5 epochs as "first epoch whose 5-epoch mean".
 const SMOOTH: usize = 5;
@@ -25,8 +24,8 @@ fn colour(algo: Algo) -> RGBColor {
 /// Per epoch: (epoch, median, min, max) over seeds of the smoothed success.
 type Band = Vec<(f64, f64, f64, f64)>;
 
-fn band(groups: &Groups, preset: Preset, task: Task, algo: Algo) -> Band {
-    let Some(runs) = groups.get(&(preset, task, algo)) else {
+fn band(groups: &Groups, setup: Setup, task: Task, algo: Algo) -> Band {
+    let Some(runs) = groups.get(&(setup, task, algo)) else {
         return Vec::new();
     };
     let curves: Vec<Vec<f64>> = runs
@@ -67,7 +66,7 @@ fn task_title(task: Task) -> &'static str {
 fn success_panel<'a, DB: DrawingBackend + 'a>(
     area: &'a DrawingArea<DB, Shift>,
     groups: &Groups,
-    preset: Preset,
+    setup: Setup,
     task: Task,
 ) -> Result<(), Box<dyn std::error::Error + 'a>>
 where
@@ -75,7 +74,7 @@ where
 {
     let bands: Vec<(Algo, Band)> = ALGOS
         .iter()
-        .map(|&a| (a, band(groups, preset, task, a)))
+        .map(|&a| (a, band(groups, setup, task, a)))
         .collect();
     let x_max = bands
         .iter()
@@ -109,7 +108,7 @@ where
         let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
         poly.extend(b.iter().rev().map(|p| (p.0, p.2)));
         chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.18).filled())))?;
-        let seeds = groups.get(&(preset, task, *algo)).map_or(0, Vec::len);
+        let seeds = groups.get(&(setup, task, *algo)).map_or(0, Vec::len);
         chart
             .draw_series(LineSeries::new(
                 b.iter().map(|p| (p.0, p.1)),
@@ -161,16 +160,16 @@ macro_rules! both {
 }
 
 /// The study's Figures 2–5 in one: a 2×2 grid of tasks.
-pub fn success_grid(groups: &Groups, preset: Preset, out: &Path, name: &str) -> Result<()> {
+pub fn success_grid(groups: &Groups, setup: Setup, out: &Path, name: &str) -> Result<()> {
     both!(out, name, (1400, 1000), |root| {
-        let title = format!("fetchrl + HER, {preset} preset: test success (median over seeds, min–max band, {SMOOTH}-epoch mean)");
+        let title = format!("fetchrl + HER, {}: test success (median over seeds, min–max band, {SMOOTH}-epoch mean)", setup.title());
         let root = root
             .titled(&title, ("sans-serif", 24))
             .map_err(|e| anyhow!("{e:?}"))?;
         let panels = root.split_evenly((2, 2));
         let mut r: Result<(), String> = Ok(());
         for (area, task) in panels.iter().zip(TASKS) {
-            if let Err(e) = success_panel(area, groups, preset, task) {
+            if let Err(e) = success_panel(area, groups, setup, task) {
                 r = Err(e.to_string());
                 break;
             }
@@ -182,13 +181,16 @@ pub fn success_grid(groups: &Groups, preset: Preset, out: &Path, name: &str) -> 
 /// One task's curves, as the study draws each of its Figures 2–5.
 pub fn success_task(
     groups: &Groups,
-    preset: Preset,
+    setup: Setup,
     task: Task,
     out: &Path,
     name: &str,
 ) -> Result<()> {
-    both!(out, name, (900, 600), |root| {
-        success_panel(&root, groups, preset, task).map_err(|e| e.to_string())
+    both!(out, name, (900, 640), |root| {
+        let root = root
+            .titled(&setup.title(), ("sans-serif", 18))
+            .map_err(|e| anyhow!("{e:?}"))?;
+        success_panel(&root, groups, setup, task).map_err(|e| e.to_string())
     })
 }
 
