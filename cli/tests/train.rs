@@ -168,7 +168,8 @@ fn assert_profile(dir: &Path, lives: u64, epochs: u64) {
 }
 
 /// The solve checks of a run: on every epoch whose own test reached 0.9 until one passes, none
-/// after it (a resumed run included), each over 100 episodes and ending after its epoch.
+/// after it (a resumed run included), each over 100 episodes (or stopped at its 11th failure) and
+/// ending after its epoch.
 fn assert_solve_checks(m: &[serde_json::Value]) {
     let mut solved = false;
     for line in m {
@@ -176,11 +177,17 @@ fn assert_solve_checks(m: &[serde_json::Value]) {
         let wanted = !solved && line["success_rate"].as_f64().unwrap() >= 0.9;
         assert_eq!(check.is_some(), wanted, "solve check on {line}");
         if let Some(c) = check {
-            assert_eq!(c["episodes"], 100, "{c}");
+            let n = c["episodes"].as_u64().unwrap();
             let rate = c["success_rate"].as_f64().unwrap();
-            assert_eq!(c["solved"].as_bool().unwrap(), rate >= 0.9, "{c}");
+            let passed = c["solved"].as_bool().unwrap();
+            assert!(n <= 100, "{c}");
+            assert_eq!(passed, n == 100 && rate >= 0.9, "{c}");
+            // One that stopped early did so at the failure that decided it: the 11th.
+            if n < 100 {
+                assert_eq!(n as f64 - (rate * n as f64).round(), 11.0, "{c}");
+            }
             assert!(c["wall_s"].as_f64().unwrap() >= line["wall_s"].as_f64().unwrap());
-            solved = rate >= 0.9;
+            solved = passed;
         }
     }
     assert!(
