@@ -1,31 +1,54 @@
 //! The solve check: its episodes continue the epoch's own test with the same seeds, so a
 //! 10-episode test plus the check's 90 is exactly the 100-episode test of those weights.
 
-use agents::{Agent, AgentConfig, Algo};
+use agents::{Agent, AgentConfig, Algo, Policy};
 use evaluator::{evaluate, evaluate_observed, EvalResult, SolveRule};
 use fetch_env::{Assets, FetchEnv, Task};
 use rand::SeedableRng;
 use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
 
+/// An untrained policy on Reach, with what a test needs beside it.
+struct Untrained {
+    env: FetchEnv,
+    policy: Policy,
+    norm: Normalizers,
+    rng: rand_pcg::Pcg64,
+    scratch: Episode,
+}
+
+impl Untrained {
+    fn reach(seed: u64) -> Self {
+        let assets = Assets::locate().expect("Fetch assets (scripts/setup.sh)");
+        let task = Task::Reach;
+        let shape = EpisodeShape {
+            steps: fetch_env::MAX_EPISODE_STEPS,
+            obs_dim: task.obs_dim(),
+            goal_dim: fetch_env::GOAL_DIM,
+            action_dim: fetch_env::ACTION_DIM,
+        };
+        let mut cfg = AgentConfig::baselines(Algo::Ddpg);
+        cfg.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
+        cfg.action_dim = fetch_env::ACTION_DIM;
+        cfg.hidden = vec![32];
+        Untrained {
+            env: FetchEnv::new(task, &assets).unwrap(),
+            policy: Agent::new(cfg, seed).unwrap().policy(),
+            norm: Normalizers::new(&shape, &ReplayConfig::default()),
+            rng: rand_pcg::Pcg64::seed_from_u64(0),
+            scratch: Episode::with_shape(shape),
+        }
+    }
+}
+
 #[test]
 fn a_check_after_the_epochs_test_equals_one_test_of_all_its_episodes() {
-    let assets = Assets::locate().expect("Fetch assets (scripts/setup.sh)");
-    let task = Task::Reach;
-    let mut env = FetchEnv::new(task, &assets).unwrap();
-    let shape = EpisodeShape {
-        steps: fetch_env::MAX_EPISODE_STEPS,
-        obs_dim: task.obs_dim(),
-        goal_dim: fetch_env::GOAL_DIM,
-        action_dim: fetch_env::ACTION_DIM,
-    };
-    let mut cfg = AgentConfig::baselines(Algo::Ddpg);
-    cfg.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
-    cfg.action_dim = fetch_env::ACTION_DIM;
-    cfg.hidden = vec![32];
-    let mut policy = Agent::new(cfg, 3).unwrap().policy();
-    let norm = Normalizers::new(&shape, &ReplayConfig::default());
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let mut scratch = Episode::with_shape(shape);
+    let Untrained {
+        mut env,
+        mut policy,
+        norm,
+        mut rng,
+        mut scratch,
+    } = Untrained::reach(3);
     let epoch = 7;
     let mut test = |n| {
         evaluate(
@@ -101,23 +124,13 @@ fn ninety_of_a_hundred_is_solved_and_a_solved_run_is_not_checked_again() {
 
 #[test]
 fn a_check_that_can_no_longer_pass_stops_at_the_failure_that_decides_it() {
-    let assets = Assets::locate().expect("Fetch assets (scripts/setup.sh)");
-    let task = Task::Reach;
-    let mut env = FetchEnv::new(task, &assets).unwrap();
-    let shape = EpisodeShape {
-        steps: fetch_env::MAX_EPISODE_STEPS,
-        obs_dim: task.obs_dim(),
-        goal_dim: fetch_env::GOAL_DIM,
-        action_dim: fetch_env::ACTION_DIM,
-    };
-    let mut cfg = AgentConfig::baselines(Algo::Ddpg);
-    cfg.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
-    cfg.action_dim = fetch_env::ACTION_DIM;
-    cfg.hidden = vec![32];
-    let mut policy = Agent::new(cfg, 5).unwrap().policy();
-    let norm = Normalizers::new(&shape, &ReplayConfig::default());
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let mut scratch = Episode::with_shape(shape);
+    let Untrained {
+        mut env,
+        mut policy,
+        norm,
+        mut rng,
+        mut scratch,
+    } = Untrained::reach(5);
     let (epoch, total, own_n) = (3, 40, 10);
     // Each episode's outcome, from one plain test of all 40 (the last is_success it reported).
     let mut success = vec![false; total];
