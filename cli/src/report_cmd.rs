@@ -305,17 +305,7 @@ fn rows(groups: &Groups) -> Vec<Row> {
                 .iter()
                 .filter_map(|r| r.epochs.last().map(|m| m.wall_s / 60.0))
                 .collect();
-            let epochs: Vec<String> = runs
-                .iter()
-                .map(|r| {
-                    let last = r.epochs.last().map_or(0, |m| m.epoch);
-                    if last < r.cfg.epochs {
-                        format!("{last} of {}", r.cfg.epochs)
-                    } else {
-                        last.to_string()
-                    }
-                })
-                .collect();
+            let epochs: Vec<String> = runs.iter().map(|r| epochs_trained(r)).collect();
             Row {
                 setup,
                 task,
@@ -339,6 +329,18 @@ fn rows(groups: &Groups) -> Vec<Row> {
             }
         })
         .collect()
+}
+
+/// "300", "226 of 400" for a run stopped short, or "99 (solved at 98)" for one stopped after its
+/// solve check passed (`bench solve` trains until then: its configured epochs mean nothing).
+fn epochs_trained(r: &Run) -> String {
+    let last = r.epochs.last().map_or(0, |m| m.epoch);
+    let solved = r.epochs.iter().find(|m| m.solve.is_some_and(|c| c.solved));
+    match solved {
+        _ if last >= r.cfg.epochs => last.to_string(),
+        Some(m) => format!("{last} (solved at {})", m.epoch),
+        None => format!("{last} of {}", r.cfg.epochs),
+    }
 }
 
 /// Mean success of a run's last `n` epochs (10 test episodes each).
@@ -761,6 +763,20 @@ mod tests {
             .find(|t| t.task == Task::Push && t.algo == Algo::Ddpg)
             .unwrap();
         assert_eq!((row.total_min, row.total_epochs), (Some(0.5), Some(4)));
+    }
+
+    #[test]
+    fn a_run_stopped_short_says_so_and_says_when_it_was_solved() {
+        let mut r = run_with(&[0.5, 0.9, 0.9], 1.0);
+        r.cfg.epochs = 3;
+        assert_eq!(epochs_trained(&r), "3");
+        r.cfg.epochs = 400;
+        assert_eq!(epochs_trained(&r), "3 of 400");
+        r.epochs[1].solve = serde_json::from_value(serde_json::json!(
+            {"episodes": 100, "success_rate": 0.93, "solved": true, "wall_s": 9.0}
+        ))
+        .ok();
+        assert_eq!(epochs_trained(&r), "3 (solved at 2)");
     }
 
     #[test]
