@@ -200,5 +200,28 @@ fn a_cell_that_fails_is_reported_and_the_grid_goes_on() {
             .is_some_and(|e| e.contains("sweep-train.log")),
         "{manifest}"
     );
+
+    // The same cell asked for with other settings: the run there is not taken for it (neither
+    // reported as done nor retrained), and the error names the field.
+    let done = std::fs::read(out.join("reach-ddpg-s0").join("eval.json")).expect("eval.json");
+    let mut args: Vec<&str> = GRID.to_vec();
+    args[4] = "ddpg";
+    args[6] = "0";
+    args[12] = "episodes_per_epoch=3";
+    args.extend(["--out", o]);
+    let mut p = Proc::spawn(&args, out.join("sweep-other.log"));
+    let status = p
+        .wait_for(Duration::from_secs(120))
+        .expect("sweep finishes");
+    let log = p.output();
+    assert!(!status.success(), "{log}");
+    assert!(
+        log.contains("reach-ddpg-s0 failed") && log.contains("episodes_per_epoch: 2, 3"),
+        "{log}"
+    );
+    assert_eq!(
+        std::fs::read(out.join("reach-ddpg-s0").join("eval.json")).expect("eval.json"),
+        done
+    );
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -221,6 +221,66 @@ fn state_of(run: &Path, epochs: usize) -> CellState {
     }
 }
 
+/// Fields that say how a run was carried out rather than what it trains: a sweep may train a
+/// cell on to more epochs, on a host with other cores.
+const HOW_NOT_WHAT: [&str; 5] = [
+    "epochs",
+    "checkpoint_every",
+    "agent.threads",
+    "grpc",
+    "transport",
+];
+
+/// Why a cell's existing run directory is not this sweep's cell: its `config.toml` trains
+/// something else (another preset or `--set`). None when it agrees or has no readable config
+/// (then resuming it says what is wrong). Taking it would report another grid's result, or
+/// resume it with settings the sweep did not ask for.
+fn trained_otherwise(dir: &Path, want: &learner::TrainConfig) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("config.toml")).ok()?;
+    let had = learner::TrainConfig::from_toml(&text).ok()?;
+    let diff = had.differences(want, &HOW_NOT_WHAT);
+    (!diff.is_empty()).then(|| {
+        format!(
+            "{} holds a run of another config (field: the run's, this sweep's: {}); \
+             sweep into another --out, or remove the directory to train the cell anew",
+            dir.display(),
+            diff.join("; ")
+        )
+    })
+}
+
+/// A cell of the grid as its directory finds it, and the epochs it trains to. A directory that
+/// holds a run of another config is a failed cell, never taken for this one.
+fn cell_from_files(
+    args: &SweepArgs,
+    overrides: &[String],
+    task: Task,
+    algo: Algo,
+    seed: u64,
+) -> Result<(Cell, usize)> {
+    let name = cell_name(task, algo, seed);
+    let seeded = [overrides, &[format!("seed={seed}")]].concat();
+    let cfg = learner::TrainConfig::resolve_layers(args.preset, task, algo, &[], None, &seeded)
+        .with_context(|| format!("the config of cell {name}"))?;
+    let target = args.epochs.unwrap_or(cfg.epochs);
+    let dir = args.out.join(&name);
+    let mut state = state_of(&dir, target);
+    if state != CellState::Pending {
+        if let Some(error) = trained_otherwise(&dir, &cfg) {
+            state = CellState::Failed { error };
+        }
+    }
+    let cell = Cell {
+        name,
+        task,
+        algo,
+        seed,
+        state,
+        wall_s: 0.0,
+    };
+    Ok((cell, target))
+}
+
 /// One cell's child process: training, then the test episodes.
 struct Job {
     cell: usize,
@@ -253,29 +313,14 @@ impl Sweep {
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         let (mut cells, mut targets) = (Vec::new(), Vec::new());
+        // What each cell's `train` resolves: FETCHRL_SET, then --set.
+        let mut overrides = crate::train_cmd::env_overrides();
+        overrides.extend(args.overrides.iter().cloned());
         for &task in &args.tasks {
             for &algo in &args.algos {
                 for &seed in &args.seeds {
-                    let name = cell_name(task, algo, seed);
-                    let cfg = learner::TrainConfig::resolve_layers(
-                        args.preset,
-                        task,
-                        algo,
-                        &[],
-                        None,
-                        &args.overrides,
-                    )
-                    .with_context(|| format!("the config of cell {name}"))?;
-                    let target = args.epochs.unwrap_or(cfg.epochs);
-                    let state = state_of(&args.out.join(&name), target);
-                    cells.push(Cell {
-                        name,
-                        task,
-                        algo,
-                        seed,
-                        state,
-                        wall_s: 0.0,
-                    });
+                    let (cell, target) = cell_from_files(&args, &overrides, task, algo, seed)?;
+                    cells.push(cell);
                     targets.push(target);
                 }
             }
@@ -598,6 +643,11 @@ pub fn run(args: SweepArgs) -> Result<()> {
         sweep.args.out.display(),
         sweep.args.jobs
     );
+    for c in &sweep.cells {
+        if let CellState::Failed { error } = &c.state {
+            eprintln!("sweep: {} failed: {error}", c.name);
+        }
+    }
     sweep.write_manifest()?;
     loop {
         if shutdown.load(Ordering::Relaxed) {
@@ -653,7 +703,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
     );
     if !failed.is_empty() {
         bail!(
-            "{} cell(s) failed: {} (rerun to retry them)",
+            "{} cell(s) failed: {} (each one's error above; a rerun retries them)",
             failed.len(),
             failed
                 .iter()

@@ -216,18 +216,20 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
     Ok(())
 }
 
+/// The overrides in FETCHRL_SET (compose, Kubernetes), split on whitespace.
+pub fn env_overrides() -> Vec<String> {
+    let env = std::env::var("FETCHRL_SET").unwrap_or_default();
+    env.split_whitespace().map(str::to_owned).collect()
+}
+
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
 /// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
 /// for a learner alone; when actors share the host, the cores they leave and one more).
 pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
-    // FETCHRL_SET (compose, Kubernetes) first, split on whitespace, then the command line's.
-    let env = std::env::var("FETCHRL_SET").unwrap_or_default();
-    let mut overrides: Vec<String> = env
-        .split_whitespace()
-        .map(str::to_owned)
-        .chain(spec.overrides.iter().cloned())
-        .collect();
+    // FETCHRL_SET (compose, Kubernetes) first, then the command line's.
+    let mut overrides = env_overrides();
+    overrides.extend(spec.overrides.iter().cloned());
     if let Some(e) = spec.epochs {
         overrides.push(format!("epochs={e}"));
     }

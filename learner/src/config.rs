@@ -295,6 +295,16 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// The fields where `other` differs from `self`, as `key: ours, theirs`, leaving out keys
+    /// under any of `ignore` (dotted prefixes such as `agent.threads` or `grpc`). What a sweep
+    /// compares before it takes an existing run directory for one of its cells.
+    pub fn differences(&self, other: &TrainConfig, ignore: &[&str]) -> Vec<String> {
+        let tree = |c: &TrainConfig| toml::Value::try_from(c).expect("the config serialises");
+        let mut out = Vec::new();
+        diff_tree("", &tree(self), &tree(other), ignore, &mut out);
+        out
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises to TOML")
     }
@@ -416,6 +426,34 @@ fn apply_overrides(tree: &mut toml::Value, overrides: &[String]) -> Result<(), C
     Ok(())
 }
 
+/// Appends `key: a, b` for every leaf where `a` and `b` differ (a key on one side only reads
+/// `unset` on the other).
+fn diff_tree(key: &str, a: &toml::Value, b: &toml::Value, ignore: &[&str], out: &mut Vec<String>) {
+    let ignored = ignore
+        .iter()
+        .any(|i| key == *i || key.starts_with(&format!("{i}.")));
+    if ignored {
+        return;
+    }
+    if let (toml::Value::Table(ta), toml::Value::Table(tb)) = (a, b) {
+        let mut keys: Vec<&String> = ta.keys().chain(tb.keys()).collect();
+        keys.sort();
+        keys.dedup();
+        let unset = toml::Value::String("unset".into());
+        for k in keys {
+            let sub = if key.is_empty() {
+                k.clone()
+            } else {
+                format!("{key}.{k}")
+            };
+            let (va, vb) = (ta.get(k).unwrap_or(&unset), tb.get(k).unwrap_or(&unset));
+            diff_tree(&sub, va, vb, ignore, out);
+        }
+    } else if a != b {
+        out.push(format!("{key}: {a}, {b}"));
+    }
+}
+
 fn merge(base: &mut toml::Value, layer: toml::Value) {
     match (base, layer) {
         (toml::Value::Table(b), toml::Value::Table(l)) => {
@@ -474,6 +512,30 @@ mod tests {
         assert_eq!((f.agent.batch_size, f.updates_per_episode), (1024, 5));
         assert_eq!(f.agent.matmul, mlp::Matmul::Bf16);
         assert_eq!("fast".parse::<Preset>(), Ok(Preset::Fast));
+    }
+
+    #[test]
+    fn differences_name_each_field_that_differs_and_skip_the_ignored() {
+        let fast = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
+        assert!(fast.differences(&fast.clone(), &[]).is_empty());
+        let mut other = fast.clone();
+        other.epochs += 1;
+        other.agent.threads += 1;
+        other.agent.batch_size = 256;
+        other.grasped_starts = 0.5;
+        let d = fast.differences(&other, &["epochs", "agent.threads"]);
+        assert_eq!(
+            d,
+            ["agent.batch_size: 1024, 256", "grasped_starts: 0.0, 0.5"],
+            "{d:?}"
+        );
+        let paper = TrainConfig::preset(Preset::Paper, Task::Push, Algo::Ddpg);
+        let d = fast.differences(&paper, &["epochs"]);
+        assert!(
+            d.contains(&r#"preset: "fast", "paper""#.to_string()),
+            "{d:?}"
+        );
+        assert!(d.iter().any(|l| l.starts_with("agent.actor_lr: ")), "{d:?}");
     }
 
     #[test]
