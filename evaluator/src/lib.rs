@@ -76,10 +76,10 @@ impl SolveRule {
         !already_solved && self.episodes > 0 && test.success_rate >= self.success
     }
 
-    /// The check of an epoch whose own test gave `test` over `test_episodes`: the episodes after
-    /// those, up to the rule's count, with the same epoch's test seeds; returns the episodes and
-    /// the result over all of them. A check that can no longer pass stops there (11 failures of
-    /// 100 at 0.9): a failing check then costs about half, and a passing one runs in full.
+    /// The check of an epoch whose own test gave `test`: the episodes after those, up to the
+    /// rule's count, with the same epoch's test seeds; returns the result over all of them. A
+    /// check that can no longer pass stops there (11 failures of 100 at 0.9): a failing check
+    /// then costs about half, and a passing one runs in full.
     #[allow(clippy::too_many_arguments)]
     pub fn check(
         &self,
@@ -89,40 +89,25 @@ impl SolveRule {
         rng: &mut rand_pcg::Pcg64,
         epoch: usize,
         test: &EvalResult,
-        test_episodes: usize,
         scratch: &mut Episode,
-    ) -> (usize, EvalResult) {
-        let total = self.episodes.max(test_episodes);
-        let n0 = test_episodes as f64;
-        // Counts, so that 90 of 100 is exactly 0.9 (a weighted mean of rates may round below).
-        let test_successes = (test.success_rate * n0).round() as usize;
-        let more_failures = self
-            .failures_allowed(total)
-            .checked_sub(test_episodes - test_successes.min(test_episodes));
-        let (ran, more) = match more_failures {
+    ) -> EvalResult {
+        let total = self.episodes.max(test.episodes);
+        let more = match self.failures_allowed(total).checked_sub(test.failures()) {
             Some(allowed) => evaluate_episodes(
                 env,
                 policy,
                 norm,
                 rng,
                 epoch,
-                test_episodes..total,
+                test.episodes..total,
                 allowed,
                 scratch,
                 &mut |_, _, _| {},
             ),
             // The epoch's own test already failed more than the bar allows.
-            None => (0, EvalResult::default()),
+            None => EvalResult::default(),
         };
-        let n1 = ran as f64;
-        let episodes = test_episodes + ran;
-        let successes = test_successes as f64 + (more.success_rate * n1).round();
-        let all = EvalResult {
-            success_rate: successes / episodes.max(1) as f64,
-            mean_final_distance: (test.mean_final_distance * n0 + more.mean_final_distance * n1)
-                / episodes.max(1) as f64,
-        };
-        (episodes, all)
+        test.and(&more)
     }
 
     /// How many of `total` episodes may fail with the run still at the bar.
@@ -134,11 +119,11 @@ impl SolveRule {
 
     /// The check's record, `wall_s` being the run's seconds when it ended. A check that stopped
     /// early (fewer episodes than the rule's) did not pass.
-    pub fn outcome(&self, (episodes, r): (usize, EvalResult), wall_s: f64) -> SolveCheck {
+    pub fn outcome(&self, r: &EvalResult, wall_s: f64) -> SolveCheck {
         SolveCheck {
-            episodes,
+            episodes: r.episodes,
             success_rate: r.success_rate,
-            solved: episodes >= self.episodes && r.success_rate >= self.success,
+            solved: r.episodes >= self.episodes && r.success_rate >= self.success,
             wall_s,
         }
     }
@@ -147,8 +132,40 @@ impl SolveRule {
 /// Result of a batch of deterministic test episodes.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EvalResult {
+    pub episodes: usize,
+    /// Episodes successful at their last step; counts, so that 90 of 100 is exactly the bar.
+    pub successes: usize,
+    /// `successes / episodes` (0 for no episodes).
     pub success_rate: f64,
     pub mean_final_distance: f64,
+}
+
+impl EvalResult {
+    /// The result of `episodes` episodes, `successes` of them successful, whose final distances
+    /// sum to `distance`.
+    pub fn from_counts(episodes: usize, successes: usize, distance: f64) -> EvalResult {
+        let n = episodes.max(1) as f64;
+        EvalResult {
+            episodes,
+            successes,
+            success_rate: successes as f64 / n,
+            mean_final_distance: distance / n,
+        }
+    }
+
+    pub fn failures(&self) -> usize {
+        self.episodes.saturating_sub(self.successes)
+    }
+
+    /// This result and `more`'s, as one over all their episodes.
+    pub fn and(&self, more: &EvalResult) -> EvalResult {
+        let distance = |r: &EvalResult| r.mean_final_distance * r.episodes as f64;
+        EvalResult::from_counts(
+            self.episodes + more.episodes,
+            self.successes + more.successes,
+            distance(self) + distance(more),
+        )
+    }
 }
 
 /// `episodes` deterministic test episodes of `policy` with the test seeds of `epoch`. Success is
@@ -199,12 +216,10 @@ pub fn evaluate_observed(
         scratch,
         observe,
     )
-    .1
 }
 
 /// Test episodes `range` of `epoch` (each index has its own seed, so a range continues a test),
-/// stopping after the episode that fails for the `max_failures + 1`-th time; returns how many ran
-/// and the result over those.
+/// stopping after the episode that fails for the `max_failures + 1`-th time.
 #[allow(clippy::too_many_arguments)]
 fn evaluate_episodes(
     env: &mut FetchEnv,
@@ -216,7 +231,7 @@ fn evaluate_episodes(
     max_failures: usize,
     scratch: &mut Episode,
     observe: &mut dyn FnMut(&mut FetchEnv, usize, bool),
-) -> (usize, EvalResult) {
+) -> EvalResult {
     let mut input = vec![0.0f32; norm.input_dim()];
     let (mut ran, mut successes, mut dist) = (0usize, 0usize, 0.0);
     for i in range {
@@ -238,12 +253,7 @@ fn evaluate_episodes(
             break;
         }
     }
-    let n = ran.max(1) as f64;
-    let r = EvalResult {
-        success_rate: successes as f64 / n,
-        mean_final_distance: dist / n,
-    };
-    (ran, r)
+    EvalResult::from_counts(ran, successes, dist)
 }
 
 #[derive(Debug, Clone)]
@@ -395,18 +405,11 @@ pub fn run(
             let behind = spool.has_after(epoch as u32);
             let solve =
                 (!behind && opts.solve.wants_check(log.solved_at().is_some(), &r)).then(|| {
-                    let c = opts.solve.check(
-                        &mut env,
-                        p,
-                        &norm,
-                        &mut rng,
-                        epoch,
-                        &r,
-                        opts.episodes,
-                        &mut scratch,
-                    );
+                    let c = opts
+                        .solve
+                        .check(&mut env, p, &norm, &mut rng, epoch, &r, &mut scratch);
                     opts.solve
-                        .outcome(c, s.wall_s + received.elapsed().as_secs_f64())
+                        .outcome(&c, s.wall_s + received.elapsed().as_secs_f64())
                 });
             report.times.solve_checks += checking.elapsed();
             report.scored += 1;

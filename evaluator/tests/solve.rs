@@ -69,17 +69,17 @@ fn a_check_after_the_epochs_test_equals_one_test_of_all_its_episodes() {
         episodes: 40,
         success: 0.0,
     };
-    let (episodes, all) = rule.check(
+    let all = rule.check(
         &mut env,
         &mut policy,
         &norm,
         &mut rng,
         epoch,
         &own,
-        10,
         &mut scratch,
     );
-    assert_eq!(episodes, 40);
+    assert_eq!(all.episodes, 40);
+    assert_eq!(all.successes, whole.successes);
     assert_eq!(all.success_rate, whole.success_rate);
     let d = (all.mean_final_distance - whole.mean_final_distance).abs();
     assert!(d < 1e-9, "{all:?} vs {whole:?}");
@@ -102,10 +102,8 @@ fn ninety_of_a_hundred_is_solved_and_a_solved_run_is_not_checked_again() {
         episodes: 100,
         success: 0.9,
     };
-    let rate = |s| EvalResult {
-        success_rate: s,
-        mean_final_distance: 0.0,
-    };
+    let rate = |s: f64| EvalResult::from_counts(100, (s * 100.0).round() as usize, 0.0);
+    let of = |episodes, successes| EvalResult::from_counts(episodes, successes, 0.0);
     assert!(rule.wants_check(false, &rate(0.9)));
     assert!(!rule.wants_check(false, &rate(0.8)));
     assert!(!rule.wants_check(true, &rate(1.0)));
@@ -115,11 +113,11 @@ fn ninety_of_a_hundred_is_solved_and_a_solved_run_is_not_checked_again() {
     };
     assert!(!off.wants_check(false, &rate(1.0)));
     // 9 of 10, then 81 of 90: 90 of 100, at the bar.
-    let c = rule.outcome((100, rate((9.0 + 81.0) / 100.0)), 12.5);
-    assert!(c.solved && c.episodes == 100 && c.wall_s == 12.5);
-    assert!(!rule.outcome((100, rate(0.89)), 1.0).solved);
+    let c = rule.outcome(&of(10, 9).and(&of(90, 81)), 12.5);
+    assert!(c.solved && c.episodes == 100 && c.wall_s == 12.5, "{c:?}");
+    assert!(!rule.outcome(&of(100, 89), 1.0).solved);
     // A check that stopped early did not pass, whatever the rate over the episodes it ran.
-    assert!(!rule.outcome((60, rate(0.95)), 1.0).solved);
+    assert!(!rule.outcome(&of(60, 57), 1.0).solved);
 }
 
 #[test]
@@ -165,18 +163,18 @@ fn a_check_that_can_no_longer_pass_stops_at_the_failure_that_decides_it() {
         own_n,
         &mut scratch,
     );
-    let (episodes, r) = rule.check(
+    let r = rule.check(
         &mut env,
         &mut policy,
         &norm,
         &mut rng,
         epoch,
         &own,
-        own_n,
         &mut scratch,
     );
-    assert_eq!(episodes, decisive + 1, "failures at {failures_at:?}");
-    let successes = (0..episodes).filter(|&i| success[i]).count();
-    assert!((r.success_rate - successes as f64 / episodes as f64).abs() < 1e-12);
-    assert!(!rule.outcome((episodes, r), 0.0).solved);
+    assert_eq!(r.episodes, decisive + 1, "failures at {failures_at:?}");
+    let successes = (0..r.episodes).filter(|&i| success[i]).count();
+    assert_eq!(r.successes, successes);
+    assert!((r.success_rate - successes as f64 / r.episodes as f64).abs() < 1e-12);
+    assert!(!rule.outcome(&r, 0.0).solved);
 }

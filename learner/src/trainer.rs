@@ -134,7 +134,7 @@ impl Trainer {
         let c = &mut self.core.counters;
         c.epoch = epoch;
         c.wall_s += started.elapsed().as_secs_f64();
-        let solve = solve.map(|counts| self.core.cfg.solve.rule().outcome(counts, c.wall_s));
+        let solve = solve.map(|r| self.core.cfg.solve.rule().outcome(&r, c.wall_s));
         self.solved |= solve.is_some_and(|c| c.solved);
         Ok(EpochMetrics {
             epoch,
@@ -153,8 +153,8 @@ impl Trainer {
         })
     }
 
-    /// The solve check of this epoch (episodes, result), when its own test reached the bar.
-    fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<(usize, EvalResult)> {
+    /// The solve check of this epoch, when its own test reached the bar.
+    fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<EvalResult> {
         let rule = self.core.cfg.solve.rule();
         rule.wants_check(self.solved, test).then(|| {
             rule.check(
@@ -164,7 +164,6 @@ impl Trainer {
                 &mut self.core.rng,
                 epoch,
                 test,
-                self.core.cfg.eval_episodes,
                 &mut self.episode,
             )
         })
