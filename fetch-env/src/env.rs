@@ -180,7 +180,7 @@ impl FetchEnv {
                 "grasped_starts = {p} is not a share in [0, 1]"
             )));
         }
-        if p > 0.0 && (!self.spec.has_object || self.spec.block_gripper) {
+        if p > 0.0 && !self.task.can_hold_object() {
             return Err(EnvError::BadInput(format!(
                 "grasped_starts = {p}: {} has no object the gripper can hold",
                 self.task

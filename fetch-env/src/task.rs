@@ -45,6 +45,12 @@ impl Task {
         }
     }
 
+    /// Whether the gripper can hold the task's object (Pick-and-Place: an object and fingers
+    /// that open), so that an episode may start with it grasped.
+    pub fn can_hold_object(self) -> bool {
+        self.spec().has_object && !self.spec().block_gripper
+    }
+
     /// Length of the `observation` vector (10 for Reach, 25 with an object).
     pub fn obs_dim(self) -> usize {
         if self.spec().has_object {

@@ -343,10 +343,17 @@ impl TrainConfig {
                 self.grasped_starts
             )));
         }
-        if self.grasped_starts > 0.0 && self.task != Task::PickAndPlace {
+        if self.grasped_starts > 0.0 && !self.task.can_hold_object() {
+            let can: Vec<&str> = Task::ALL
+                .iter()
+                .filter(|t| t.can_hold_object())
+                .map(|t| t.name())
+                .collect();
             return Err(ConfigError::Invalid(format!(
-                "grasped_starts = {}: only pick_and_place has an object the gripper can hold, not {}",
-                self.grasped_starts, self.task
+                "grasped_starts = {}: {} has no object the gripper can hold (only {})",
+                self.grasped_starts,
+                self.task,
+                can.join(", ")
             )));
         }
         if self.updates_per_episode > MAX_UPDATES_PER_EPISODE {
@@ -599,7 +606,7 @@ mod tests {
         assert!(r(&["epochs"]).contains("section.field=value"));
         assert!(r(&["agent.input_dim=10"]).contains("input_dim"));
         // Push's gripper is blocked: nothing to start holding.
-        assert!(r(&["grasped_starts=0.5"]).contains("only pick_and_place"));
+        assert!(r(&["grasped_starts=0.5"]).contains("(only pick_and_place)"));
         let pnp = |v: &str| {
             let sets = vec![format!("grasped_starts={v}")];
             TrainConfig::resolve(Preset::Fast, Task::PickAndPlace, Algo::Ddpg, None, &sets)
