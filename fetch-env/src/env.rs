@@ -28,10 +28,8 @@ struct GripperActuator {
 #[derive(Debug, Clone)]
 struct Ids {
     grip_site: usize,
-    /// Site `object0` and the qpos address of `object0:joint`, for tasks with an object.
-    object: Option<(usize, usize)>,
-    /// The dof (qvel) address of `object0:joint`, for tasks with an object.
-    object_dof: Option<usize>,
+    /// The object, for tasks with one.
+    object: Option<ObjectIds>,
     mocap_body: usize,
     /// qpos and qvel addresses of the last two `robot*` joints (the fingers), in joint order, as
     /// gymnasium-robotics' `robot_get_obs(...)[-2:]` takes them.
@@ -39,6 +37,15 @@ struct Ids {
     finger_dof: [usize; 2],
     welds: Vec<Weld>,
     actuators: Vec<GripperActuator>,
+}
+
+/// Where the object lives in the model: site `object0` and `object0:joint`'s qpos and dof
+/// (qvel) addresses.
+#[derive(Debug, Clone, Copy)]
+struct ObjectIds {
+    site: usize,
+    qpos: usize,
+    dof: usize,
 }
 
 /// gymnasium-robotics' default Fetch camera (`fetch_env.py`, `DEFAULT_CAMERA_CONFIG`).
@@ -128,8 +135,8 @@ impl FetchEnv {
             let adr = self.sim.joint_qpos_addr(j)?;
             self.sim.qpos_mut()[adr] = *value;
         }
-        if let (Some(q), Some((_, adr))) = (spec.initial_object, self.ids.object) {
-            self.sim.qpos_mut()[adr..adr + 7].copy_from_slice(&q);
+        if let (Some(q), Some(object)) = (spec.initial_object, self.ids.object) {
+            self.sim.qpos_mut()[object.qpos..object.qpos + 7].copy_from_slice(&q);
         }
         // reset_mocap_welds: identity relative pose for every weld, then forward.
         for i in 0..self.sim.neq() {
@@ -155,8 +162,8 @@ impl FetchEnv {
             self.sim.step();
         }
         self.initial_gripper_xpos = self.sim.site_xpos(self.ids.grip_site);
-        if let Some((site, _)) = self.ids.object {
-            self.height_offset = self.sim.site_xpos(site)[2];
+        if let Some(object) = self.ids.object {
+            self.height_offset = self.sim.site_xpos(object.site)[2];
         }
         self.initial_time = self.sim.time();
         self.initial_qpos.copy_from_slice(self.sim.qpos());
@@ -248,8 +255,8 @@ impl FetchEnv {
     }
 
     fn place_object(&mut self, xy: [f64; 2]) {
-        if let Some((_, adr)) = self.ids.object {
-            self.sim.qpos_mut()[adr..adr + 2].copy_from_slice(&xy);
+        if let Some(object) = self.ids.object {
+            self.sim.qpos_mut()[object.qpos..object.qpos + 2].copy_from_slice(&xy);
         }
     }
 
@@ -258,7 +265,7 @@ impl FetchEnv {
     /// the fingers come to rest against its faces whatever the geometry, as they would had the
     /// policy grasped it. The arm holds still meanwhile (the action's deltas are zero).
     fn grasp_object(&mut self) {
-        let (Some((_, adr)), Some(dof)) = (self.ids.object, self.ids.object_dof) else {
+        let Some(ObjectIds { qpos: adr, dof, .. }) = self.ids.object else {
             return;
         };
         for f in self.ids.finger_qpos {
@@ -343,7 +350,7 @@ impl FetchEnv {
                 o[5..8].copy_from_slice(&grip_velp);
                 o[8..10].copy_from_slice(&gripper_vel);
             }
-            Some((site, _)) => {
+            Some(ObjectIds { site, .. }) => {
                 let object_pos = self.sim.site_xpos(site);
                 let object_rot = mat2euler(&self.sim.site_xmat(site));
                 let (velp, velr) = self.sim.site_velocity(site, &mut self.jacp, &mut self.jacr);
@@ -518,18 +525,19 @@ impl GoalEnv for FetchEnv {
 fn resolve_ids(sim: &Simulation, spec: &TaskSpec) -> Result<Ids, EnvError> {
     let grip_site = sim.id(ObjKind::Site, "robot0:grip")?;
     let mocap_body = sim.id(ObjKind::Body, "robot0:mocap")?;
-    let (object, object_dof) = if spec.has_object {
+    let object = if spec.has_object {
         let site = sim.id(ObjKind::Site, "object0")?;
         let joint = sim.id(ObjKind::Joint, "object0:joint")?;
         if sim.joint_type(joint)? != JointType::Free {
             return Err(EnvError::Model("object0:joint is not a free joint".into()));
         }
-        (
-            Some((site, sim.joint_qpos_addr(joint)?)),
-            Some(sim.joint_dof_addr(joint)?),
-        )
+        Some(ObjectIds {
+            site,
+            qpos: sim.joint_qpos_addr(joint)?,
+            dof: sim.joint_dof_addr(joint)?,
+        })
     } else {
-        (None, None)
+        None
     };
     let robot_joints: Vec<usize> = (0..sim.njnt())
         .filter(|&j| sim.name(ObjKind::Joint, j).starts_with("robot"))
@@ -569,7 +577,6 @@ fn resolve_ids(sim: &Simulation, spec: &TaskSpec) -> Result<Ids, EnvError> {
     Ok(Ids {
         grip_site,
         object,
-        object_dof,
         mocap_body,
         finger_qpos,
         finger_dof,
