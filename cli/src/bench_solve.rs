@@ -152,7 +152,7 @@ fn run_seed(
     };
     // The budget, not the epoch count, ends an unsolved run.
     let mut train = run.train_args("100000", dir);
-    train.push("--quiet".into());
+    train.extend(["--quiet".into(), "--until-solved".into()]);
     if let Some(n) = args.actors {
         train.extend(["--actors".into(), n.to_string()]);
     }
@@ -170,10 +170,7 @@ fn run_seed(
             stop(&mut child);
             bail!("interrupted; seed {seed} starts again when the bench is rerun");
         }
-        if crate::train_cmd::metrics_of(dir)
-            .iter()
-            .any(|m| m.solve.is_some_and(|c| c.solved))
-        {
+        if crate::train_cmd::solved(dir) {
             break None;
         }
         if let Some(status) = child.try_wait()? {
@@ -188,13 +185,31 @@ fn run_seed(
         std::thread::sleep(Duration::from_millis(200));
     };
     let wall_s = started.elapsed().as_secs_f64();
-    stop(&mut child);
+    match why_not {
+        // The run stops itself once solved (--until-solved); a generous wait, then SIGTERM.
+        None => stop_after(&mut child, Duration::from_secs(600))?,
+        Some(_) => stop(&mut child),
+    }
     let mut outcome = outcome_of(seed, wall_s, &crate::train_cmd::metrics_of(dir), why_not);
     outcome.profile = crate::profile_cmd::read(dir).unwrap_or_default();
     let text = serde_json::to_string_pretty(&outcome)?;
     std::fs::write(dir.join("solve.json"), format!("{text}\n"))
         .with_context(|| format!("writing {}", dir.join("solve.json").display()))?;
     Ok(outcome)
+}
+
+/// Waits up to `grace` for the run to end by itself, then [`stop`]s it.
+fn stop_after(child: &mut std::process::Child, grace: Duration) -> Result<()> {
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline {
+        if child.try_wait()?.is_some() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    eprintln!("bench solve: the run did not stop by itself once solved; stopping it");
+    stop(child);
+    Ok(())
 }
 
 /// SIGTERM (the run checkpoints and stops its roles), then waits.

@@ -106,6 +106,14 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
             (cfg, args.out.clone(), false)
         }
     };
+    if args.until_solved && resume && crate::train_cmd::solved(&run) {
+        eprintln!(
+            "{} is solved already: {}",
+            run.display(),
+            crate::train_cmd::STOPPED_SOLVED
+        );
+        return crate::train_cmd::summarise(&run, started.elapsed(), args.json);
+    }
     anyhow::ensure!(actors >= 1, "--actors must be at least 1");
     anyhow::ensure!(
         actors <= cfg.transport.max_actors,
@@ -176,6 +184,9 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     let mut shown_epoch = 0u32;
     let mut failure: Option<String> = None;
     let mut learner_done = false;
+    // --until-solved: the evaluator's metrics are read at most once a second.
+    let mut solved_looked = Instant::now();
+    let mut stopped_solved = false;
     loop {
         if shutdown.load(Ordering::Relaxed) {
             failure = Some("interrupted".into());
@@ -230,6 +241,14 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         if failure.is_some() {
             break;
         }
+        if args.until_solved && solved_looked.elapsed() >= Duration::from_secs(1) {
+            solved_looked = Instant::now();
+            if crate::train_cmd::solved(&run) {
+                // SIGTERM below: the learner checkpoints on its way out.
+                stopped_solved = true;
+                break;
+            }
+        }
         let learner_exited = roles
             .iter()
             .any(|r| r.name == "learner" && r.status.is_some());
@@ -245,6 +264,9 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     if let Some(f) = failure {
         bail!("training stopped: {f}");
+    }
+    if stopped_solved {
+        eprintln!("{}", crate::train_cmd::STOPPED_SOLVED);
     }
     crate::train_cmd::summarise(&run, started.elapsed(), args.json)
 }

@@ -61,6 +61,10 @@ pub struct TrainArgs {
     /// of the summary for people.
     #[arg(long)]
     pub json: bool,
+    /// Stop once solved (a passing solve check: 100 test episodes of one epoch at ≥ 0.9),
+    /// checkpointed; the epochs stay the limit. For a policy that works, not a fixed budget.
+    #[arg(long)]
+    pub until_solved: bool,
 }
 
 #[derive(Args)]
@@ -113,7 +117,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         }
     };
     let started = std::time::Instant::now();
-    run_epochs(&mut trainer, &run, args.quiet)?;
+    run_epochs(&mut trainer, &run, args.quiet, args.until_solved)?;
     summarise(&run, started.elapsed(), args.json)
 }
 
@@ -256,13 +260,28 @@ pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainCo
     Ok(cfg)
 }
 
-fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
+/// Whether a run's metrics hold a passing solve check.
+pub fn solved(run: &Path) -> bool {
+    metrics_of(run)
+        .iter()
+        .any(|m| m.solve.is_some_and(|c| c.solved))
+}
+
+/// What `--until-solved` says when it ends a run.
+pub const STOPPED_SOLVED: &str = "stopped once solved (--until-solved)";
+
+fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool, until_solved: bool) -> Result<()> {
     let cfg = trainer.config().clone();
     let mut log = evaluator::RunLog::open(run, "trainer")
         .with_context(|| format!("opening {}", run.join("metrics.jsonl").display()))?;
     let first = trainer.counters().epoch;
-    if log.solved_at().is_some() {
+    if let Some(epoch) = log.solved_at() {
         trainer.mark_solved();
+        if until_solved {
+            // No later epoch gets a check: there is nothing left to stop at.
+            eprintln!("solved at epoch {epoch} already: {STOPPED_SOLVED}");
+            return Ok(());
+        }
     }
     let bar = if quiet {
         ProgressBar::hidden()
@@ -315,7 +334,8 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
             bar.println(line);
         }
         bar.inc(1);
-        if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs {
+        let stop = until_solved && m.solve.is_some_and(|c| c.solved);
+        if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs || stop {
             // A failure (a full disk) leaves the previous checkpoint intact; training goes on.
             match checkpoint::save(trainer.core(), run) {
                 Ok(()) => saved = (Some(m.epoch), None),
@@ -332,8 +352,14 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool) -> Result<()> {
                 }
             }
         }
+        if stop {
+            break;
+        }
     }
     bar.finish_and_clear();
+    if until_solved && trainer.counters().epoch < cfg.epochs {
+        eprintln!("epoch {}: {STOPPED_SOLVED}", trainer.counters().epoch);
+    }
     let epochs = (first, trainer.counters().epoch);
     crate::profile_cmd::trainer_life(epochs, born.elapsed(), &trainer.times()).record(run);
     if let Some(e) = saved.1 {

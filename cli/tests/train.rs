@@ -282,6 +282,15 @@ fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again
     assert_eq!(profiled.first(), Some(&"learner"), "{seed}");
     assert_eq!(profiled.last(), Some(&"evaluator"), "{seed}");
 
+    // The run stopped itself once solved (bench solve trains with --until-solved).
+    let log = std::fs::read_to_string(dir.join("reach-ddpg-s1").join("train.log")).unwrap();
+    assert!(log.contains("stopped once solved"), "{log}");
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("did not stop by itself"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
     let again = fetchrl(&args);
     assert!(again.status.success());
     let s2: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
@@ -347,5 +356,87 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
     assert!((air_ok + table_ok - all).abs() < 1e-6, "{v}");
     let out = fetchrl(&["eval", "--checkpoint", d, "--episodes", "0"]);
     assert!(!out.status.success());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `--until-solved` ends a run at the epoch whose solve check passed, checkpointed there, well
+/// before its epochs (the single-process trainer is deterministic for a seed: Reach is solved in
+/// its first epochs).
+#[test]
+fn until_solved_stops_at_the_epoch_that_was_solved() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-until-solved-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = fetchrl(&[
+        "train",
+        "--single-process",
+        "--task",
+        "reach",
+        "--algo",
+        "ddpg",
+        "--preset",
+        "baselines",
+        "--epochs",
+        "20",
+        "--seed",
+        "1",
+        "--set",
+        "episodes_per_epoch=20",
+        "--set",
+        "eval_episodes=20",
+        "--set",
+        "checkpoint_every=50",
+        "--out",
+        d,
+        "--quiet",
+        "--until-solved",
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("stopped once solved"), "{stderr}");
+    let m = metrics(&dir);
+    let solved = m
+        .iter()
+        .position(|l| l["solve"]["solved"].as_bool() == Some(true))
+        .expect("Reach solved within 20 epochs");
+    assert_eq!(
+        solved + 1,
+        m.len(),
+        "epochs went on after the solved one: {m:?}"
+    );
+    assert!(m.len() < 20);
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["solved_epoch"], m[solved]["epoch"], "{summary}");
+    // Resumed with --until-solved, a solved run has nothing left to do, in either mode.
+    for mode in [&["--single-process"][..], &[]] {
+        let mut again = vec!["train", "--resume", d, "--until-solved", "--quiet"];
+        again.extend_from_slice(mode);
+        let again = fetchrl(&again);
+        let stderr = String::from_utf8_lossy(&again.stderr);
+        assert!(
+            again.status.success() && stderr.contains("stopped once solved"),
+            "{stderr}"
+        );
+        assert_eq!(metrics(&dir).len(), m.len(), "{mode:?}: trained on");
+    }
+    // Checkpointed at the solved epoch although checkpoint_every is past it: resuming goes on
+    // from there.
+    let resumed = fetchrl(&[
+        "train",
+        "--resume",
+        d,
+        "--epochs",
+        &(m.len() + 1).to_string(),
+        "--single-process",
+        "--quiet",
+    ]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let after = metrics(&dir);
+    assert_eq!(after.len(), m.len() + 1);
+    assert_eq!(after[m.len()]["epoch"].as_u64(), Some(m.len() as u64 + 1));
     std::fs::remove_dir_all(&dir).ok();
 }
