@@ -44,6 +44,45 @@ fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Role> {
     })
 }
 
+/// The learner (with `learner_flags`), the evaluator and `actors` actors of run `hex` in `run`,
+/// each logging to `run/logs/<role>.log`.
+fn spawn_roles(
+    run: &Path,
+    hex: &str,
+    learner_flags: &[Option<&str>],
+    actors: usize,
+    envs_per_actor: usize,
+) -> Result<Vec<Role>> {
+    let logs = run.join("logs");
+    let dir = run.display().to_string();
+    let base = |role: &str| -> Vec<String> {
+        vec![
+            role.into(),
+            "--run-dir".into(),
+            dir.clone(),
+            "--run-id".into(),
+            hex.into(),
+        ]
+    };
+    let mut learner = base("learner");
+    learner.extend(learner_flags.iter().flatten().map(|f| f.to_string()));
+    let mut roles = vec![
+        spawn("learner", &learner, &logs)?,
+        spawn("evaluator", &base("evaluator"), &logs)?,
+    ];
+    for i in 0..actors {
+        let mut a = base("actor");
+        a.extend([
+            "--actor-id".into(),
+            i.to_string(),
+            "--envs".into(),
+            envs_per_actor.to_string(),
+        ]);
+        roles.push(spawn(&format!("actor-{i}"), &a, &logs)?);
+    }
+    Ok(roles)
+}
+
 fn terminate(roles: &mut [Role]) {
     for r in roles.iter_mut().filter(|r| r.status.is_none()) {
         // SAFETY: kill(2) on our own child's pid; no memory is touched.
@@ -130,37 +169,11 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     let hex = format!("{run_id:016x}");
     let logs = run.join("logs");
     std::fs::create_dir_all(&logs)?;
-    let dir = run.display().to_string();
-    let base = |role: &str| {
-        vec![
-            role.to_string(),
-            "--run-dir".into(),
-            dir.clone(),
-            "--run-id".into(),
-            hex.clone(),
-        ]
-    };
-
-    let mut roles = Vec::new();
-    let mut learner_args = base("learner");
-    if resume {
-        learner_args.push("--resume".into());
-    }
-    if grpc_fallback(&cfg) {
-        learner_args.push("--grpc-fallback".into());
-    }
-    roles.push(spawn("learner", &learner_args, &logs)?);
-    roles.push(spawn("evaluator", &base("evaluator"), &logs)?);
-    for i in 0..actors {
-        let mut a = base("actor");
-        a.extend([
-            "--actor-id".into(),
-            i.to_string(),
-            "--envs".into(),
-            args.envs_per_actor.to_string(),
-        ]);
-        roles.push(spawn(&format!("actor-{i}"), &a, &logs)?);
-    }
+    let learner_flags = [
+        resume.then_some("--resume"),
+        grpc_fallback(&cfg).then_some("--grpc-fallback"),
+    ];
+    let mut roles = spawn_roles(&run, &hex, &learner_flags, actors, args.envs_per_actor)?;
     eprintln!(
         "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads,
@@ -170,103 +183,148 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     let ipc =
         Ipc::open("train-cli", ipc_config(&cfg, run_id)).context("opening the status channel")?;
     let status_rx = ipc.status_subscriber()?;
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(cfg.epochs as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} epochs  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    let mut last: Option<(Instant, StatusRecord)> = None;
-    let mut shown_epoch = 0u32;
-    let mut failure: Option<String> = None;
-    let mut learner_done = false;
-    // --until-solved: the evaluator's metrics are read at most once a second.
-    let mut solved_looked = Instant::now();
-    let mut stopped_solved = false;
-    loop {
+    let mut watch = Watch::new(args, &cfg, &run);
+    let ending = loop {
         if shutdown.load(Ordering::Relaxed) {
-            failure = Some("interrupted".into());
-            break;
+            break Ending::Failed("interrupted".into());
         }
         let mut status = None;
         status_rx.receive_latest(|b| status = StatusRecord::decode(b).ok())?;
         if let Some(s) = status.filter(|s| s.run_id == run_id) {
-            let now = Instant::now();
-            if let Some((t0, s0)) = &last {
-                let dt = now.duration_since(*t0).as_secs_f64().max(1e-3);
-                if dt > 1.0 || s.epoch != s0.epoch {
-                    bar.set_position(u64::from(s.epoch));
-                    bar.set_message(format!(
-                        "success {:.2}  {:.0} env steps/s  {:.0} updates/s  refused {} dropped {}",
-                        s.last_success,
-                        (s.env_steps - s0.env_steps) as f64 / dt,
-                        (s.updates - s0.updates) as f64 / dt,
-                        s.rejected,
-                        s.dropped
-                    ));
-                    if args.quiet && s.epoch != shown_epoch {
-                        eprintln!(
-                            "epoch {} of {}: {} env steps, {} updates, last success {:.2}",
-                            s.epoch, s.epochs, s.env_steps, s.updates, s.last_success
-                        );
-                        shown_epoch = s.epoch;
-                    }
-                    last = Some((now, s));
-                }
-            } else {
-                last = Some((now, s));
-            }
-            if s.state == RunState::Done {
-                learner_done = true;
-            }
+            watch.show(s);
         }
-        for r in roles.iter_mut().filter(|r| r.status.is_none()) {
-            if let Some(st) = r.child.try_wait()? {
-                r.status = Some(st);
-                if !st.success() {
-                    failure = Some(format!(
-                        "{} exited with {st}; its log ends:\n{}",
-                        r.name,
-                        tail(&r.log, 15)
-                    ));
-                } else if r.name == "learner" {
-                    learner_done = true;
-                }
-            }
+        if let Some(ending) = watch.reap(&mut roles)? {
+            break ending;
         }
-        if failure.is_some() {
-            break;
-        }
-        if args.until_solved && solved_looked.elapsed() >= Duration::from_secs(1) {
-            solved_looked = Instant::now();
-            if crate::train_cmd::solved(&run) {
-                // SIGTERM below: the learner checkpoints on its way out.
-                stopped_solved = true;
-                break;
-            }
-        }
-        let learner_exited = roles
-            .iter()
-            .any(|r| r.name == "learner" && r.status.is_some());
-        let evaluator_exited = roles
-            .iter()
-            .any(|r| r.name == "evaluator" && r.status.is_some());
-        if learner_done && learner_exited && evaluator_exited {
-            break;
+        if watch.solved_now() {
+            break Ending::Solved;
         }
         std::thread::sleep(Duration::from_millis(100));
-    }
+    };
+    // SIGTERM to the roles still running: the learner checkpoints on its way out.
     terminate(&mut roles);
-    bar.finish_and_clear();
-    if let Some(f) = failure {
-        bail!("training stopped: {f}");
-    }
-    if stopped_solved {
-        eprintln!("{}", crate::train_cmd::STOPPED_SOLVED);
+    watch.bar.finish_and_clear();
+    match ending {
+        Ending::Failed(f) => bail!("training stopped: {f}"),
+        Ending::Solved => eprintln!("{}", crate::train_cmd::STOPPED_SOLVED),
+        Ending::Finished => {}
     }
     crate::train_cmd::summarise(&run, started.elapsed(), args.json)
+}
+
+/// Why the launcher stopped watching its roles.
+enum Ending {
+    /// The learner trained its epochs and it and the evaluator exited.
+    Finished,
+    /// `--until-solved`, and a solve check passed.
+    Solved,
+    /// A role failed, or the launcher was interrupted.
+    Failed(String),
+}
+
+/// The launcher's view of a running run: a progress line from the learner's status records,
+/// its roles' exits, and (with `--until-solved`) whether the evaluator has found it solved.
+struct Watch<'a> {
+    run: &'a Path,
+    quiet: bool,
+    until_solved: bool,
+    bar: ProgressBar,
+    /// The status record the progress line last showed, and when.
+    last: Option<(Instant, StatusRecord)>,
+    /// The last epoch printed with `--quiet`.
+    shown_epoch: u32,
+    learner_done: bool,
+    /// When the metrics were last read for a passing check (at most once a second).
+    solved_looked: Instant,
+}
+
+impl<'a> Watch<'a> {
+    fn new(args: &TrainArgs, cfg: &TrainConfig, run: &'a Path) -> Watch<'a> {
+        let bar = if args.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(cfg.epochs as u64)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} epochs  {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Watch {
+            run,
+            quiet: args.quiet,
+            until_solved: args.until_solved,
+            bar,
+            last: None,
+            shown_epoch: 0,
+            learner_done: false,
+            solved_looked: Instant::now(),
+        }
+    }
+
+    /// Takes in the run's latest status: rates over at least a second, or a new epoch.
+    fn show(&mut self, s: StatusRecord) {
+        let now = Instant::now();
+        if s.state == RunState::Done {
+            self.learner_done = true;
+        }
+        let Some((t0, s0)) = &self.last else {
+            self.last = Some((now, s));
+            return;
+        };
+        let dt = now.duration_since(*t0).as_secs_f64().max(1e-3);
+        if dt <= 1.0 && s.epoch == s0.epoch {
+            return;
+        }
+        self.bar.set_position(u64::from(s.epoch));
+        self.bar.set_message(format!(
+            "success {:.2}  {:.0} env steps/s  {:.0} updates/s  refused {} dropped {}",
+            s.last_success,
+            (s.env_steps - s0.env_steps) as f64 / dt,
+            (s.updates - s0.updates) as f64 / dt,
+            s.rejected,
+            s.dropped
+        ));
+        if self.quiet && s.epoch != self.shown_epoch {
+            eprintln!(
+                "epoch {} of {}: {} env steps, {} updates, last success {:.2}",
+                s.epoch, s.epochs, s.env_steps, s.updates, s.last_success
+            );
+            self.shown_epoch = s.epoch;
+        }
+        self.last = Some((now, s));
+    }
+
+    /// Notes the roles that exited: a failure ends the run, as does a learner that is done once
+    /// it and the evaluator have exited.
+    fn reap(&mut self, roles: &mut [Role]) -> Result<Option<Ending>> {
+        for r in roles.iter_mut().filter(|r| r.status.is_none()) {
+            let Some(st) = r.child.try_wait()? else {
+                continue;
+            };
+            r.status = Some(st);
+            if !st.success() {
+                let log = tail(&r.log, 15);
+                return Ok(Some(Ending::Failed(format!(
+                    "{} exited with {st}; its log ends:\n{log}",
+                    r.name
+                ))));
+            }
+            if r.name == "learner" {
+                self.learner_done = true;
+            }
+        }
+        let exited = |name: &str| roles.iter().any(|r| r.name == name && r.status.is_some());
+        let finished = self.learner_done && exited("learner") && exited("evaluator");
+        Ok(finished.then_some(Ending::Finished))
+    }
+
+    /// With `--until-solved`: whether a solve check has passed.
+    fn solved_now(&mut self) -> bool {
+        if !self.until_solved || self.solved_looked.elapsed() < Duration::from_secs(1) {
+            return false;
+        }
+        self.solved_looked = Instant::now();
+        crate::train_cmd::solved(self.run)
+    }
 }
