@@ -19,12 +19,10 @@ fn metrics(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-#[test]
-fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
-    let dir = std::env::temp_dir().join(format!("fetchrl-learn-reach-{}", std::process::id()));
-    let d = dir.to_str().unwrap();
-    // 2 epochs × 20 episodes (2,000 steps, 1,600 updates), 20 test episodes each.
-    let out = fetchrl(&[
+/// `train` of DDPG on Reach into `out`, small: 20 episodes an epoch, 20 test episodes, seed 1,
+/// then `more`.
+fn small_reach<'a>(out: &'a str, more: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
         "train",
         "--task",
         "reach",
@@ -32,22 +30,36 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
         "ddpg",
         "--preset",
         "baselines",
-        "--epochs",
-        "2",
         "--seed",
         "1",
         "--set",
         "episodes_per_epoch=20",
         "--set",
         "eval_episodes=20",
-        "--set",
-        "checkpoint_every=1",
-        "--set",
-        "grpc.bind=127.0.0.1:0",
         "--out",
-        d,
+        out,
         "--quiet",
-    ]);
+    ];
+    args.extend_from_slice(more);
+    args
+}
+
+#[test]
+fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-learn-reach-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    // 2 epochs × 20 episodes (2,000 steps, 1,600 updates), 20 test episodes each.
+    let out = fetchrl(&small_reach(
+        d,
+        &[
+            "--epochs",
+            "2",
+            "--set",
+            "checkpoint_every=1",
+            "--set",
+            "grpc.bind=127.0.0.1:0",
+        ],
+    ));
     assert!(
         out.status.success(),
         "{}",
@@ -366,31 +378,18 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
 fn until_solved_stops_at_the_epoch_that_was_solved() {
     let dir = std::env::temp_dir().join(format!("fetchrl-until-solved-{}", std::process::id()));
     let d = dir.to_str().unwrap();
-    let out = fetchrl(&[
-        "train",
-        "--single-process",
-        "--task",
-        "reach",
-        "--algo",
-        "ddpg",
-        "--preset",
-        "baselines",
-        "--epochs",
-        "20",
-        "--seed",
-        "1",
-        "--set",
-        "episodes_per_epoch=20",
-        "--set",
-        "eval_episodes=20",
-        "--set",
-        "checkpoint_every=50",
-        "--out",
+    let out = fetchrl(&small_reach(
         d,
-        "--quiet",
-        "--until-solved",
-        "--json",
-    ]);
+        &[
+            "--single-process",
+            "--epochs",
+            "20",
+            "--set",
+            "checkpoint_every=50",
+            "--until-solved",
+            "--json",
+        ],
+    ));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("stopped once solved"), "{stderr}");
