@@ -340,8 +340,6 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
         "--out",
         d,
         "--quiet",
-        "--set",
-        "grasped_starts=0.5",
     ];
     args.extend_from_slice(&tiny);
     let out = fetchrl(&args);
@@ -350,6 +348,9 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The fast preset (the default) starts half of Pick-and-Place's training episodes grasped.
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("grasped_starts = 0.5"), "{cfg}");
     let out = fetchrl(&["eval", "--checkpoint", d, "--episodes", "60"]);
     assert!(
         out.status.success(),

@@ -215,10 +215,17 @@ impl TrainConfig {
             Preset::Baselines | Preset::Fast => AgentConfig::baselines(algo),
         };
         let mut updates_per_episode = 40;
+        let mut grasped_starts = 0.0;
         if preset == Preset::Fast {
             agent.batch_size = 1024;
             agent.matmul = mlp::Matmul::Bf16;
             updates_per_episode = 5;
+            // Andrychowicz et al. (2017): half of Pick-and-Place's training episodes start with
+            // the box in the hand. Without them this preset never solved it in 300 epochs; with
+            // them DDPG was solved on 3 seeds of 3 (epochs 92-101), TD3 on 2 of 2 (143, 148).
+            if task.can_hold_object() {
+                grasped_starts = 0.5;
+            }
         }
         agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
         agent.action_dim = fetch_env::ACTION_DIM;
@@ -232,7 +239,7 @@ impl TrainConfig {
             eval_episodes: 10,
             checkpoint_every: 10,
             reward_type: RewardType::Sparse,
-            grasped_starts: 0.0,
+            grasped_starts,
             agent,
             replay: ReplayConfig::default(),
             transport: TransportConfig::default(),
@@ -519,6 +526,15 @@ mod tests {
         assert_eq!((f.agent.batch_size, f.updates_per_episode), (1024, 5));
         assert_eq!(f.agent.matmul, mlp::Matmul::Bf16);
         assert_eq!("fast".parse::<Preset>(), Ok(Preset::Fast));
+        // Grasped starts: the fast preset's, on the one task whose gripper can hold the object;
+        // the study's and baselines' settings never had them.
+        let grasped = |p, t| TrainConfig::preset(p, t, Algo::Ddpg).grasped_starts;
+        assert_eq!(grasped(Preset::Fast, Task::PickAndPlace), 0.5);
+        for t in [Task::Reach, Task::Push, Task::Slide] {
+            assert_eq!(grasped(Preset::Fast, t), 0.0, "{t}");
+        }
+        assert_eq!(grasped(Preset::Paper, Task::PickAndPlace), 0.0);
+        assert_eq!(grasped(Preset::Baselines, Task::PickAndPlace), 0.0);
     }
 
     #[test]
@@ -612,6 +628,7 @@ mod tests {
             TrainConfig::resolve(Preset::Fast, Task::PickAndPlace, Algo::Ddpg, None, &sets)
         };
         assert_eq!(pnp("0.5").map(|c| c.grasped_starts).ok(), Some(0.5));
+        assert_eq!(pnp("0").map(|c| c.grasped_starts).ok(), Some(0.0));
         assert!(pnp("1.5")
             .unwrap_err()
             .to_string()
