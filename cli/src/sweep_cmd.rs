@@ -47,6 +47,10 @@ pub struct SweepArgs {
     /// Deterministic test episodes of each finished cell (eval.json).
     #[arg(long, default_value_t = 100)]
     pub eval_episodes: usize,
+    /// Stop each cell at its first passing solve check (as `train --until-solved`); --epochs
+    /// stays the cap for a cell that is never solved.
+    #[arg(long)]
+    pub until_solved: bool,
 }
 
 /// Where a cell stands, read from its run directory.
@@ -202,8 +206,9 @@ pub fn read_eval(run: &Path) -> Option<(f64, usize)> {
     ))
 }
 
-/// The state of a cell from its files: what a fresh sweep over the same directory finds.
-fn state_of(run: &Path, epochs: usize) -> CellState {
+/// The state of a cell from its files: what a fresh sweep over the same directory finds. With
+/// `until_solved`, a run whose solve check passed is trained whatever its epoch.
+fn state_of(run: &Path, epochs: usize, until_solved: bool) -> CellState {
     if let Some((success_rate, episodes)) = read_eval(run) {
         return CellState::Done {
             success_rate,
@@ -214,7 +219,7 @@ fn state_of(run: &Path, epochs: usize) -> CellState {
     if !learner::checkpoint::dir_of(run).join("state.json").exists() {
         return CellState::Pending;
     }
-    if epochs_done >= epochs {
+    if epochs_done >= epochs || (until_solved && crate::train_cmd::solved(run)) {
         CellState::Trained
     } else {
         CellState::Interrupted { epochs_done }
@@ -264,7 +269,7 @@ fn cell_from_files(
         .with_context(|| format!("the config of cell {name}"))?;
     let target = args.epochs.unwrap_or(cfg.epochs);
     let dir = args.out.join(&name);
-    let mut state = state_of(&dir, target);
+    let mut state = state_of(&dir, target, args.until_solved);
     if state != CellState::Pending {
         if let Some(error) = trained_otherwise(&dir, &cfg) {
             state = CellState::Failed { error };
@@ -419,6 +424,9 @@ impl Sweep {
         let mut args = args;
         if stage == Stage::Train {
             args.extend(["--quiet".into(), "--json".into()]);
+            if self.args.until_solved {
+                args.push("--until-solved".into());
+            }
             if let Some(n) = self.args.actors {
                 args.extend(["--actors".into(), n.to_string()]);
             }
@@ -458,12 +466,14 @@ impl Sweep {
             cell.wall_s += job.started.elapsed().as_secs_f64();
             cell.state = if status.success() {
                 match job.stage {
-                    Stage::Train => match state_of(&dir, self.targets[job.cell]) {
-                        CellState::Trained => CellState::Trained,
-                        s => CellState::Failed {
-                            error: format!("train exited cleanly but the cell is {s:?}"),
-                        },
-                    },
+                    Stage::Train => {
+                        match state_of(&dir, self.targets[job.cell], self.args.until_solved) {
+                            CellState::Trained => CellState::Trained,
+                            s => CellState::Failed {
+                                error: format!("train exited cleanly but the cell is {s:?}"),
+                            },
+                        }
+                    }
                     Stage::Eval => finish_eval(&dir)?,
                 }
             } else {
@@ -713,4 +723,55 @@ pub fn run(args: SweepArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn epoch_line(epoch: usize, solved: Option<bool>) -> String {
+        let solve = solved.map_or(String::new(), |s| {
+            format!(r#","solve":{{"episodes":100,"success_rate":0.9,"solved":{s},"wall_s":1.0}}"#)
+        });
+        format!(
+            r#"{{"epoch":{epoch},"success_rate":0.9,"mean_final_distance":0.01,"env_steps":100,"episodes":2,"updates":10,"wall_s":1.0,"critic_loss":0.1,"actor_loss":0.1,"q_mean":-1.0,"alpha":null,"weight_version":3{solve}}}"#
+        )
+    }
+
+    fn run_with(lines: &[String]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!(
+            "fetchrl-sweep-state-{}-{}",
+            std::process::id(),
+            lines.len()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(learner::checkpoint::dir_of(&dir)).unwrap();
+        std::fs::write(learner::checkpoint::dir_of(&dir).join("state.json"), "{}").unwrap();
+        std::fs::write(dir.join("metrics.jsonl"), lines.join("\n") + "\n").unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_solved_cell_is_trained_before_its_last_epoch_only_with_until_solved() {
+        let failed = run_with(&[epoch_line(1, None), epoch_line(2, Some(false))]);
+        let solved = run_with(&[
+            epoch_line(1, None),
+            epoch_line(2, Some(false)),
+            epoch_line(3, Some(true)),
+        ]);
+        assert_eq!(epochs_logged(&solved), 3);
+        assert_eq!(
+            state_of(&solved, 10, false),
+            CellState::Interrupted { epochs_done: 3 }
+        );
+        assert_eq!(state_of(&solved, 10, true), CellState::Trained);
+        assert_eq!(
+            state_of(&failed, 10, true),
+            CellState::Interrupted { epochs_done: 2 }
+        );
+        assert_eq!(state_of(&failed, 2, false), CellState::Trained);
+        for d in [failed, solved] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
 }
