@@ -11,7 +11,10 @@ mean and log-std; the deterministic action is tanh(mean)). Its input is normalis
 `clip((clip(x, ±obs_clip) - mean) / std, ±norm_clip)` with the checkpoint's `norm.*.mean/std` and
 `config.toml`'s `replay.obs_clip` / `replay.norm_clip`.
 
-    python examples/load_policy.py runs/push --episodes 100 [--seed 0] [--json]
+    python examples/load_policy.py runs/push --episodes 100 [--seed 0] [--json] [--solved]
+
+`--solved` loads `solved-policy.safetensors` instead (the policy that passed the run's solve
+check; the same tensor names).
 """
 import argparse
 import json
@@ -54,9 +57,10 @@ def read_safetensors(path: Path) -> dict[str, torch.Tensor]:
 class Policy:
     """The checkpoint's deterministic policy: normaliser + actor network."""
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, solved: bool = False):
         self.config = tomllib.loads((run_dir / "config.toml").read_text())
-        state = read_safetensors(run_dir / "checkpoint" / "state.safetensors")
+        file = "solved-policy.safetensors" if solved else "checkpoint/state.safetensors"
+        state = read_safetensors(run_dir / file)
         self.algo = self.config["agent"]["algo"]
         layers = sorted(
             {int(k.split(".")[1]) for k in state if k.startswith("actor.")}
@@ -101,8 +105,9 @@ def main() -> int:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--solved", action="store_true", help="the policy that passed the solve check")
     args = p.parse_args()
-    policy = Policy(args.run_dir)
+    policy = Policy(args.run_dir, args.solved)
     gym.register_envs(gymnasium_robotics)
     env = gym.make(ENV_IDS[policy.config["task"]])
     successes, distances = 0, []

@@ -390,16 +390,20 @@ impl Sweep {
         let c = &self.cells[cell];
         let epochs = self.targets[cell].to_string();
         let (args, stage): (Vec<String>, Stage) = match &c.state {
-            CellState::Trained => (
-                vec![
+            CellState::Trained => {
+                let mut eval = vec![
                     "eval".into(),
                     "--checkpoint".into(),
                     dir.display().to_string(),
                     "--episodes".into(),
                     self.args.eval_episodes.to_string(),
-                ],
-                Stage::Eval,
-            ),
+                ];
+                // Stopped once solved: the policy that passed, not the weights trained after it.
+                if self.args.until_solved && evaluator::solved::path(&dir).is_file() {
+                    eval.push("--solved".into());
+                }
+                (eval, Stage::Eval)
+            }
             CellState::Interrupted { .. } => (
                 vec![
                     "train".into(),

@@ -74,6 +74,10 @@ pub struct EvalArgs {
     pub checkpoint: PathBuf,
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
+    /// Test the policy that passed the run's solve check (`solved-policy.safetensors`), not the
+    /// checkpoint's: a run with actors trains on past the solved epoch until it is stopped.
+    #[arg(long)]
+    pub solved: bool,
     /// Also render the test episodes into this video (`.gif`, or `.mp4` with ffmpeg on PATH):
     /// MuJoCo's renderer offscreen (EGL; Mesa's software rasteriser without a GPU), the
     /// gymnasium-robotics Fetch camera, a green/red bar on top while the goal is/isn't reached.
@@ -334,6 +338,11 @@ fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool, until_solved: bool
             bar.println(line);
         }
         bar.inc(1);
+        if let Some(c) = m.solve.filter(|c| c.solved) {
+            if let Err(e) = trainer.save_solved_policy(run, &evaluator::SolvedAt::of(m.epoch, &c)) {
+                eprintln!("trainer: saving the solved policy: {e}");
+            }
+        }
         let stop = until_solved && m.solve.is_some_and(|c| c.solved);
         if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs || stop {
             // A failure (a full disk) leaves the previous checkpoint intact; training goes on.
@@ -381,6 +390,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let mut trainer = Trainer::new(cfg, &assets)?;
     checkpoint::restore(trainer.core_mut(), &args.checkpoint)?;
     trainer.sync_policy();
+    let solved = if args.solved {
+        Some(trainer.use_solved_policy(&args.checkpoint)?)
+    } else {
+        None
+    };
     // Test seeds of an epoch past the run's own, so these episodes are new to it.
     let epoch = usize::MAX >> 24;
     let mut split = GoalSplit::default();
@@ -397,11 +411,16 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let mut out = serde_json::json!({
         "task": trainer.config().task,
         "algo": trainer.config().agent.algo,
-        "epoch": trainer.counters().epoch,
+        "epoch": solved.map_or(trainer.counters().epoch, |at| at.epoch),
         "episodes": args.episodes,
         "success_rate": r.success_rate,
         "mean_final_distance": r.mean_final_distance,
     });
+    if let Some(at) = solved {
+        out["policy"] = "solved".into();
+        out["solve_check"] =
+            serde_json::json!({"episodes": at.episodes, "success_rate": at.success_rate});
+    }
     if trainer.config().task.spec().target_in_the_air && trainer.config().task.spec().has_object {
         out["goal_in_the_air"] = split.of(true);
         out["goal_on_the_table"] = split.of(false);

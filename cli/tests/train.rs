@@ -19,6 +19,19 @@ fn metrics(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `fetchrl eval --checkpoint run more...`'s JSON line.
+fn eval_json(run: &Path, more: &[&str]) -> serde_json::Value {
+    let mut args = vec!["eval", "--checkpoint", run.to_str().unwrap()];
+    args.extend_from_slice(more);
+    let out = fetchrl(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 /// `train` of DDPG on Reach into `out`, small: 20 episodes an epoch, 20 test episodes, seed 1,
 /// then `more`.
 fn small_reach<'a>(out: &'a str, more: &[&'a str]) -> Vec<&'a str> {
@@ -303,6 +316,17 @@ fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again
         String::from_utf8_lossy(&out.stderr)
     );
 
+    // The evaluator saved the policy its check passed, and eval --solved tests that one.
+    let run = dir.join("reach-ddpg-s1");
+    let solved = eval_json(&run, &["--solved", "--episodes", "10"]);
+    assert_eq!(solved["epoch"], first["epoch"], "{solved}");
+    assert_eq!(solved["policy"], "solved", "{solved}");
+    assert_eq!(solved["solve_check"]["episodes"], 100, "{solved}");
+    assert_eq!(
+        solved["solve_check"]["success_rate"], first["solve"]["success_rate"],
+        "{solved}"
+    );
+
     let again = fetchrl(&args);
     assert!(again.status.success());
     let s2: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
@@ -419,6 +443,30 @@ fn until_solved_stops_at_the_epoch_that_was_solved() {
         );
         assert_eq!(metrics(&dir).len(), m.len(), "{mode:?}: trained on");
     }
+    // Single-process, the checkpoint is the solved policy: eval of either gives the same bits.
+    let solved_policy = eval_json(&dir, &["--solved", "--episodes", "10"]);
+    let checkpoint = eval_json(&dir, &["--episodes", "10"]);
+    assert_eq!(
+        solved_policy["epoch"], m[solved]["epoch"],
+        "{solved_policy}"
+    );
+    for k in ["success_rate", "mean_final_distance"] {
+        assert_eq!(
+            solved_policy[k], checkpoint[k],
+            "{k}: {solved_policy} {checkpoint}"
+        );
+    }
+    // A damaged file is an error that names it, not a policy.
+    let file = dir.join("solved-policy.safetensors");
+    let good = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &good[..good.len() / 2]).unwrap();
+    let out = fetchrl(&["eval", "--checkpoint", d, "--solved", "--episodes", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("solved-policy.safetensors"),
+        "{err}"
+    );
+    std::fs::write(&file, good).unwrap();
     // Checkpointed at the solved epoch although checkpoint_every is past it: resuming goes on
     // from there.
     let resumed = fetchrl(&[

@@ -18,7 +18,9 @@ use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
 
 mod runlog;
+pub mod solved;
 pub use runlog::{tb_dir, RunLog};
+pub use solved::{SolvedAt, SolvedError};
 
 /// One line of `metrics.jsonl` (the same for single- and multi-process runs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -412,6 +414,14 @@ pub fn run(
                         .outcome(&c, s.wall_s + received.elapsed().as_secs_f64())
                 });
             report.times.solve_checks += checking.elapsed();
+            if let Some(c) = solve.filter(|c| c.solved) {
+                // Before the line that says solved: a launcher stopping on it finds the file.
+                if let Err(e) =
+                    solved::save(&opts.run_dir, p, &norm, opts.task, &SolvedAt::of(epoch, &c))
+                {
+                    eprintln!("evaluator: saving the solved policy: {e}; the checkpoint holds later weights only");
+                }
+            }
             report.scored += 1;
             let line = EpochMetrics {
                 epoch,

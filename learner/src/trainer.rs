@@ -83,6 +83,21 @@ impl Trainer {
     pub fn core_mut(&mut self) -> &mut LearnerCore {
         &mut self.core
     }
+    /// Saves the acting policy as the run's solved one ([`evaluator::solved`]).
+    pub fn save_solved_policy(
+        &self,
+        run: &std::path::Path,
+        at: &evaluator::SolvedAt,
+    ) -> Result<(), evaluator::SolvedError> {
+        evaluator::solved::save(run, &self.policy, &self.core.norm, self.core.cfg.task, at)
+    }
+    /// Acts (and tests) with the run's solved policy instead of the learner's weights.
+    pub fn use_solved_policy(
+        &mut self,
+        run: &std::path::Path,
+    ) -> Result<evaluator::SolvedAt, evaluator::SolvedError> {
+        evaluator::solved::load(run, &mut self.policy, &mut self.core.norm)
+    }
     /// Copies the learner's actor weights into the acting policy.
     pub fn sync_policy(&mut self) {
         self.policy

@@ -11,14 +11,18 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 run="$work/reach"
 
-"$bin" train --task reach --algo ddpg --preset baselines --epochs 2 --seed 3 --actors 1 \
+"$bin" train --task reach --algo ddpg --preset baselines --epochs 20 --until-solved --seed 3 --actors 1 \
   --set episodes_per_epoch=20 --set grpc.bind=127.0.0.1:0 --out "$run" --quiet --json > "$work/train.json"
-"$py" -c "import json,sys; d=json.load(open(sys.argv[1])); assert d['epochs']==2, d" "$work/train.json"
+"$py" -c "import json,sys; d=json.load(open(sys.argv[1])); assert d['solved_epoch'], d" "$work/train.json"
 "$py" "$here/tests/viewers/check.py" tensorboard "$run"
 
 "$bin" eval --checkpoint "$run" --episodes 100 > "$work/fetchrl.json"
 "$py" "$here/examples/load_policy.py" "$run" --episodes 100 --json 2>/dev/null > "$work/torch.json"
 "$py" "$here/tests/viewers/check.py" agree "$work/fetchrl.json" "$work/torch.json"
+# The policy the evaluator saved when its solve check passed, read the same way.
+"$bin" eval --checkpoint "$run" --solved --episodes 100 > "$work/fetchrl-solved.json"
+"$py" "$here/examples/load_policy.py" "$run" --solved --episodes 100 --json 2>/dev/null > "$work/torch-solved.json"
+"$py" "$here/tests/viewers/check.py" agree "$work/fetchrl-solved.json" "$work/torch-solved.json"
 
 "$bin" eval --checkpoint "$run" --episodes 2 --video "$work/reach.gif" --video-size 96 > /dev/null
 "$py" "$here/tests/viewers/check.py" gif "$work/reach.gif" 102 96
@@ -29,4 +33,4 @@ if command -v ffmpeg >/dev/null; then
 else
   echo "mp4: skipped (no ffmpeg on PATH)"
 fi
-echo "viewers: 4 passed, 0 failed"
+echo "viewers: 5 passed, 0 failed"
