@@ -209,12 +209,22 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
         eprint!("{}", crate::profile_cmd::table(&profile));
     }
     eprintln!(
-        "  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, profile/, logs)"
+        "  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, profile/, logs{})",
+        if evaluator::solved::path(run).is_file() {
+            ", solved-policy.safetensors"
+        } else {
+            ""
+        }
     );
     eprintln!("next:");
     eprintln!(
         "  fetchrl eval --checkpoint {r} --episodes 100        # success over 100 new episodes"
     );
+    if evaluator::solved::path(run).is_file() {
+        eprintln!(
+            "  fetchrl eval --checkpoint {r} --solved            # the policy that passed the check"
+        );
+    }
     eprintln!("  fetchrl eval --checkpoint {r} --episodes 3 --video {r}/policy.gif");
     eprintln!("  fetchrl plot {r} --out {r}/curve.svg");
     eprintln!(

@@ -81,6 +81,13 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     let m = metrics(&dir);
     assert_eq!(m.len(), 2);
     assert_profile(&dir, 1, 2);
+    // The summary's next steps offer the solved policy exactly when a check passed and saved it.
+    let solved = m
+        .iter()
+        .any(|l| l["solve"]["solved"].as_bool() == Some(true));
+    assert_eq!(dir.join("solved-policy.safetensors").is_file(), solved);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.contains("--solved"), solved, "{stderr}");
     let last = &m[1];
     for key in [
         "epoch",
