@@ -208,9 +208,10 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
     if let Ok(profile) = crate::profile_cmd::read(run) {
         eprint!("{}", crate::profile_cmd::table(&profile));
     }
+    let has_solved = evaluator::solved::path(run).is_file();
     eprintln!(
         "  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, profile/, logs{})",
-        if evaluator::solved::path(run).is_file() {
+        if has_solved {
             ", solved-policy.safetensors"
         } else {
             ""
@@ -220,7 +221,7 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
     eprintln!(
         "  fetchrl eval --checkpoint {r} --episodes 100        # success over 100 new episodes"
     );
-    if evaluator::solved::path(run).is_file() {
+    if has_solved {
         eprintln!(
             "  fetchrl eval --checkpoint {r} --solved            # the policy that passed the check"
         );

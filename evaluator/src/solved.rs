@@ -50,6 +50,20 @@ pub enum SolvedError {
     Bad { path: String, what: String },
 }
 
+/// The normaliser's mean and std as actors use them (`norm.{obs,goal}.{mean,std}`), for users
+/// loading a policy elsewhere; the checkpoint writes the same.
+pub fn norm_tensors(norm: &Normalizers) -> Vec<Tensor> {
+    [
+        ("norm.obs.mean", norm.obs.mean()),
+        ("norm.obs.std", norm.obs.std()),
+        ("norm.goal.mean", norm.goal.mean()),
+        ("norm.goal.std", norm.goal.std()),
+    ]
+    .into_iter()
+    .map(|(name, v)| Tensor::from_slice(name, vec![v.len()], v))
+    .collect()
+}
+
 /// Writes `policy` and `norm` as the run's solved policy (atomically: a reader sees the old file
 /// or the new one).
 pub fn save(
@@ -62,14 +76,7 @@ pub fn save(
     let file = path(run);
     let actor = policy.actor();
     let mut t = mlp_tensors(actor, actor.params(), "actor.");
-    for (name, v) in [
-        ("norm.obs.mean", norm.obs.mean()),
-        ("norm.obs.std", norm.obs.std()),
-        ("norm.goal.mean", norm.goal.mean()),
-        ("norm.goal.std", norm.goal.std()),
-    ] {
-        t.push(Tensor::from_slice(name, vec![v.len()], v));
-    }
+    t.extend(norm_tensors(norm));
     let meta = HashMap::from([
         ("task".to_string(), task.to_string()),
         ("algo".to_string(), policy.algo().to_string()),

@@ -133,27 +133,7 @@ pub fn save_with_actors(
     t.push(Tensor::from_slice("norm.obs.sumsq", vec![osq.len()], osq));
     t.push(Tensor::from_slice("norm.goal.sum", vec![gsum.len()], gsum));
     t.push(Tensor::from_slice("norm.goal.sumsq", vec![gsq.len()], gsq));
-    // Mean/std as actors use them, for users loading the policy elsewhere.
-    t.push(Tensor::from_slice(
-        "norm.obs.mean",
-        vec![osum.len()],
-        trainer.norm.obs.mean(),
-    ));
-    t.push(Tensor::from_slice(
-        "norm.obs.std",
-        vec![osum.len()],
-        trainer.norm.obs.std(),
-    ));
-    t.push(Tensor::from_slice(
-        "norm.goal.mean",
-        vec![gsum.len()],
-        trainer.norm.goal.mean(),
-    ));
-    t.push(Tensor::from_slice(
-        "norm.goal.std",
-        vec![gsum.len()],
-        trainer.norm.goal.std(),
-    ));
+    t.extend(evaluator::solved::norm_tensors(&trainer.norm));
 
     let (obs, ach, des, act, stored) = trainer.buffer.raw();
     let replay = vec![
