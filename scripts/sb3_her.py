@@ -5,8 +5,8 @@ Two measurements (issue 13), each printed as one JSON object on stdout:
   epoch  the study's settings (DDPG/TD3 3x256, SAC 2x256, lr 1e-4, gamma 0.98, tau 0.05, batch 256,
          HER future k=4) with fetchrl's paper-preset epoch: 50 episodes of 50 steps and 40 gradient
          steps of 256 after each episode (2,000 per epoch). Seconds per epoch, epoch to epoch.
-  solve  rl-zoo's tuned FetchPush-v1 entry (hyperparams/tqc.yml: TQC, 3x512, 2 critics, batch
-         2048, lr 1e-3, gamma 0.95, tau 0.05, HER future k=4, one gradient step per env step) for a
+  solve  rl-zoo's tuned entry for the task (hyperparams/tqc.yml: TQC, 3x512, 2 critics, batch
+         2048, FetchPickAndPlace-v1 1024, lr 1e-3, gamma 0.95, tau 0.05, HER future k=4, one gradient step per env step) for a
          wall-clock budget; every `--eval-every` epochs (2,500 env steps) 100 deterministic test
          episodes, with the training clock stopped while they run (generous to the peer: fetchrl's
          wall time includes its evaluator).
@@ -95,13 +95,24 @@ def study_model(algo, env, seed):
     return SAC("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), **common)
 
 
-def zoo_model(env, seed):
-    """rl-zoo's tuned FetchPush-v1 entry (hyperparams/tqc.yml)."""
+# rl-zoo's hyperparams/tqc.yml entries per task (Fetch*-v1 there): the same but for the batch.
+# (Its FetchReach-v1 entry is another kind, 2 x 64 with observation normalisation: not run here.)
+ZOO_ENTRY = {
+    "push": "FetchPush-v1",
+    "slide": "FetchSlide-v1",
+    "pick_and_place": "FetchPickAndPlace-v1",
+}
+ZOO_BATCH = {"FetchPush-v1": 2048, "FetchSlide-v1": 2048, "FetchPickAndPlace-v1": 1024}
+
+
+def zoo_model(task, env, seed):
+    """rl-zoo's tuned entry for `task` (hyperparams/tqc.yml)."""
     from sb3_contrib import TQC
 
     return TQC(
         "MultiInputPolicy", env,
-        buffer_size=1_000_000, batch_size=2048, gamma=0.95, learning_rate=1e-3, tau=0.05,
+        buffer_size=1_000_000, batch_size=ZOO_BATCH[ZOO_ENTRY[task]], gamma=0.95,
+        learning_rate=1e-3, tau=0.05,
         replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=HER,
         policy_kwargs=dict(net_arch=[512, 512, 512], n_critics=2), seed=seed, verbose=0,
     )
@@ -136,8 +147,10 @@ def run_epoch(args):
 
 
 def run_solve(args):
+    if args.task not in ZOO_ENTRY:
+        sys.exit(f"solve: no rl-zoo TQC entry of this kind for {args.task}")
     env_id = TASKS[args.task]
-    model = zoo_model(gym.make(env_id), args.seed)
+    model = zoo_model(args.task, gym.make(env_id), args.seed)
     checks = []
 
     def check(epoch, wall_s, env_steps):
@@ -154,7 +167,7 @@ def run_solve(args):
     model.learn(total_timesteps=10**9, callback=clock)
     # The budget's end: the policy as it stands then (a partial epoch).
     check(len(clock.epoch_ends), clock.elapsed(), model.num_timesteps)
-    return dict(mode="solve", task=args.task, algo="tqc (rl-zoo FetchPush-v1)",
+    return dict(mode="solve", task=args.task, algo=f"tqc (rl-zoo {ZOO_ENTRY[args.task]})",
                 budget_min=args.budget_min, checks=checks,
                 best_success_rate=max((c["success_rate"] for c in checks), default=None))
 
