@@ -149,8 +149,17 @@ pub fn fma_peak_gflops(threads: usize) -> Option<f64> {
         } else {
             return None;
         };
+        // The threads start together, so each runs while the others do.
+        let start = std::sync::Barrier::new(threads);
         let per: Vec<f64> = std::thread::scope(|s| {
-            let hs: Vec<_> = (0..threads).map(|_| s.spawn(peak)).collect();
+            let hs: Vec<_> = (0..threads)
+                .map(|_| {
+                    s.spawn(|| {
+                        start.wait();
+                        peak()
+                    })
+                })
+                .collect();
             hs.into_iter().map(|h| h.join().unwrap_or(0.0)).collect()
         });
         return Some(per.iter().sum());
@@ -159,20 +168,31 @@ pub fn fma_peak_gflops(threads: usize) -> Option<f64> {
     None
 }
 
+/// How long each thread runs its FMA chains: long enough that the first milliseconds (clock
+/// ramp-up, the threads starting apart) do not count. A few milliseconds read as low as 60 % of
+/// the rate a GEMM then sustains.
+const PEAK_WINDOW: std::time::Duration = std::time::Duration::from_millis(300);
+
+/// FMAs of each chain between looks at the clock.
+const PEAK_BLOCK: usize = 100_000;
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fma_peak_avx2() -> f64 {
     use std::arch::x86_64::*;
     // 12 chains: two FMA pipes × a 5-cycle latency (Zen 2) need 10 in flight, plus slack.
     const CHAINS: usize = 12;
-    let iters = 24_000_000usize / CHAINS;
     let mut acc = [_mm256_set1_ps(0.0); CHAINS];
     let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
     let t0 = Instant::now();
-    for _ in 0..iters {
-        for a in acc.iter_mut() {
-            *a = _mm256_fmadd_ps(*a, x, y);
+    let mut blocks = 0usize;
+    while t0.elapsed() < PEAK_WINDOW {
+        for _ in 0..PEAK_BLOCK {
+            for a in acc.iter_mut() {
+                *a = _mm256_fmadd_ps(*a, x, y);
+            }
         }
+        blocks += 1;
     }
     let secs = t0.elapsed().as_secs_f64();
     let mut lanes = [0.0f32; 8];
@@ -180,7 +200,7 @@ unsafe fn fma_peak_avx2() -> f64 {
         _mm256_storeu_ps(lanes.as_mut_ptr(), a);
         std::hint::black_box(lanes);
     }
-    (iters * CHAINS * 8 * 2) as f64 / secs / 1e9
+    (blocks * PEAK_BLOCK * CHAINS * 8 * 2) as f64 / secs / 1e9
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -188,14 +208,17 @@ unsafe fn fma_peak_avx2() -> f64 {
 unsafe fn fma_peak_avx512() -> f64 {
     use std::arch::x86_64::*;
     const CHAINS: usize = 16;
-    let iters = 20_000_000usize / CHAINS;
     let mut acc = [_mm512_set1_ps(0.0); CHAINS];
     let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
     let t0 = Instant::now();
-    for _ in 0..iters {
-        for a in acc.iter_mut() {
-            *a = _mm512_fmadd_ps(*a, x, y);
+    let mut blocks = 0usize;
+    while t0.elapsed() < PEAK_WINDOW {
+        for _ in 0..PEAK_BLOCK {
+            for a in acc.iter_mut() {
+                *a = _mm512_fmadd_ps(*a, x, y);
+            }
         }
+        blocks += 1;
     }
     let secs = t0.elapsed().as_secs_f64();
     let mut sum = 0.0f32;
@@ -203,7 +226,7 @@ unsafe fn fma_peak_avx512() -> f64 {
         sum += _mm512_reduce_add_ps(a);
     }
     std::hint::black_box(sum);
-    (iters * CHAINS * 16 * 2) as f64 / secs / 1e9
+    (blocks * PEAK_BLOCK * CHAINS * 16 * 2) as f64 / secs / 1e9
 }
 
 fn ours_round(agent: &mut Agent, data: &RandomBatch, updates: usize) -> f64 {
