@@ -6,10 +6,10 @@ Two measurements (issue 13), each printed as one JSON object on stdout:
          HER future k=4) with fetchrl's paper-preset epoch: 50 episodes of 50 steps and 40 gradient
          steps of 256 after each episode (2,000 per epoch). Seconds per epoch, epoch to epoch.
   solve  rl-zoo's tuned entry for the task (hyperparams/tqc.yml: TQC, 3x512, 2 critics, batch
-         2048, FetchPickAndPlace-v1 1024, lr 1e-3, gamma 0.95, tau 0.05, HER future k=4, one gradient step per env step) for a
-         wall-clock budget; every `--eval-every` epochs (2,500 env steps) 100 deterministic test
-         episodes, with the training clock stopped while they run (generous to the peer: fetchrl's
-         wall time includes its evaluator).
+         2048 (FetchPickAndPlace-v1: 1024), lr 1e-3, gamma 0.95, tau 0.05, HER future k=4, one
+         gradient step per env step) for a wall-clock budget; every `--eval-every` epochs (2,500
+         env steps) 100 deterministic test episodes, with the training clock stopped while they
+         run (generous to the peer: fetchrl's wall time includes its evaluator).
 
 Torch runs on `--threads` threads (2: the whole machine, as fetchrl's learner uses it).
 """
@@ -98,11 +98,10 @@ def study_model(algo, env, seed):
 # rl-zoo's hyperparams/tqc.yml entries per task (Fetch*-v1 there): the same but for the batch.
 # (Its FetchReach-v1 entry is another kind, 2 x 64 with observation normalisation: not run here.)
 ZOO_ENTRY = {
-    "push": "FetchPush-v1",
-    "slide": "FetchSlide-v1",
-    "pick_and_place": "FetchPickAndPlace-v1",
+    "push": ("FetchPush-v1", 2048),
+    "slide": ("FetchSlide-v1", 2048),
+    "pick_and_place": ("FetchPickAndPlace-v1", 1024),
 }
-ZOO_BATCH = {"FetchPush-v1": 2048, "FetchSlide-v1": 2048, "FetchPickAndPlace-v1": 1024}
 
 
 def zoo_model(task, env, seed):
@@ -111,7 +110,7 @@ def zoo_model(task, env, seed):
 
     return TQC(
         "MultiInputPolicy", env,
-        buffer_size=1_000_000, batch_size=ZOO_BATCH[ZOO_ENTRY[task]], gamma=0.95,
+        buffer_size=1_000_000, batch_size=ZOO_ENTRY[task][1], gamma=0.95,
         learning_rate=1e-3, tau=0.05,
         replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=HER,
         policy_kwargs=dict(net_arch=[512, 512, 512], n_critics=2), seed=seed, verbose=0,
@@ -167,7 +166,7 @@ def run_solve(args):
     model.learn(total_timesteps=10**9, callback=clock)
     # The budget's end: the policy as it stands then (a partial epoch).
     check(len(clock.epoch_ends), clock.elapsed(), model.num_timesteps)
-    return dict(mode="solve", task=args.task, algo=f"tqc (rl-zoo {ZOO_ENTRY[args.task]})",
+    return dict(mode="solve", task=args.task, algo=f"tqc (rl-zoo {ZOO_ENTRY[args.task][0]})",
                 budget_min=args.budget_min, checks=checks,
                 best_success_rate=max((c["success_rate"] for c in checks), default=None))
 
