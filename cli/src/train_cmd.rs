@@ -76,8 +76,13 @@ pub struct EvalArgs {
     pub episodes: usize,
     /// Test the policy that passed the run's solve check (`solved-policy.safetensors`), not the
     /// checkpoint's: a run with actors trains on past the solved epoch until it is stopped.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "target")]
     pub solved: bool,
+    /// Test the checkpoint's target actor (DDPG, TD3): the Polyak average of the actor over its
+    /// last ~1/τ target steps (~3 epochs with the fast preset), which swings less between epochs
+    /// than the actor does.
+    #[arg(long)]
+    pub target: bool,
     /// Also render the test episodes into this video (`.gif`, or `.mp4` with ffmpeg on PATH):
     /// MuJoCo's renderer offscreen (EGL; Mesa's software rasteriser without a GPU), the
     /// gymnasium-robotics Fetch camera, a green/red bar on top while the goal is/isn't reached.
@@ -406,6 +411,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     } else {
         None
     };
+    anyhow::ensure!(
+        !args.target || trainer.use_target_policy(),
+        "--target: {} keeps no target actor (SAC acts with its actor only)",
+        trainer.config().agent.algo
+    );
     // Test seeds of an epoch past the run's own, so these episodes are new to it.
     let epoch = usize::MAX >> 24;
     let mut split = GoalSplit::default();
@@ -427,6 +437,9 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         "success_rate": r.success_rate,
         "mean_final_distance": r.mean_final_distance,
     });
+    if args.target {
+        out["policy"] = "target".into();
+    }
     if let Some(at) = solved {
         out["policy"] = "solved".into();
         out["solve_check"] =

@@ -126,6 +126,15 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
         e.get("goal_in_the_air").is_none(),
         "Reach has no object to lift: {e}"
     );
+    // The target actor is another network (the actor's Polyak average), tested on the same
+    // episodes: its final distances differ, and it has learned too.
+    let t = eval_json(&dir, &["--target", "--episodes", "100"]);
+    assert_eq!(t["policy"], "target", "{t}");
+    assert_ne!(
+        t["mean_final_distance"], e["mean_final_distance"],
+        "{t} {e}"
+    );
+    assert!(t["success_rate"].as_f64().unwrap() >= 0.5, "{t}");
 
     let resumed = fetchrl(&["train", "--resume", d, "--epochs", "3", "--quiet"]);
     assert!(
@@ -400,6 +409,53 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
     assert!((air_ok + table_ok - all).abs() < 1e-6, "{v}");
     let out = fetchrl(&["eval", "--checkpoint", d, "--episodes", "0"]);
     assert!(!out.status.success());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `eval --target` names what it cannot do: SAC keeps no target actor, and a policy is either the
+/// solved one or the target.
+#[test]
+fn eval_target_refuses_sac_and_the_solved_policy() {
+    let dir = std::env::temp_dir().join(format!("fetchrl-sac-target-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = fetchrl(&[
+        "train",
+        "--single-process",
+        "--task",
+        "reach",
+        "--algo",
+        "sac",
+        "--epochs",
+        "1",
+        "--set",
+        "episodes_per_epoch=2",
+        "--set",
+        "updates_per_episode=2",
+        "--set",
+        "agent.batch_size=32",
+        "--set",
+        "eval_episodes=2",
+        "--out",
+        d,
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = fetchrl(&["eval", "--checkpoint", d, "--target", "--episodes", "2"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("sac keeps no target actor"),
+        "{stderr}"
+    );
+    let out = fetchrl(&["eval", "--checkpoint", d, "--target", "--solved"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("--solved"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

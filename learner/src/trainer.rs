@@ -98,6 +98,19 @@ impl Trainer {
     ) -> Result<evaluator::SolvedAt, evaluator::SolvedError> {
         evaluator::solved::load(run, &mut self.policy, &mut self.core.norm)
     }
+    /// Acts with the actor's target network instead of the actor: the Polyak average of the
+    /// last ~1/τ target steps, which moves less from one epoch to the next. `false` for SAC,
+    /// which keeps no target actor.
+    pub fn use_target_policy(&mut self) -> bool {
+        match self.core.agent.nets().actor_target.as_ref() {
+            Some(target) => {
+                self.policy.set_weights(target.params());
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Copies the learner's actor weights into the acting policy.
     pub fn sync_policy(&mut self) {
         self.policy
