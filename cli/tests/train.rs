@@ -32,6 +32,43 @@ fn eval_json(run: &Path, more: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// A run that only has to exist: 2 episodes and 2 updates of 32 an epoch, 2 test episodes.
+const TINY: [&str; 10] = [
+    "--set",
+    "episodes_per_epoch=2",
+    "--set",
+    "updates_per_episode=2",
+    "--set",
+    "agent.batch_size=32",
+    "--set",
+    "agent.hidden=[16]",
+    "--set",
+    "eval_episodes=2",
+];
+
+/// One epoch of a [`TINY`] single-process run of `task` into `out`, then `more`; must succeed.
+fn train_tiny(task: &str, out: &str, more: &[&str]) {
+    let mut args = vec![
+        "train",
+        "--single-process",
+        "--task",
+        task,
+        "--epochs",
+        "1",
+        "--out",
+        out,
+        "--quiet",
+    ];
+    args.extend_from_slice(&TINY);
+    args.extend_from_slice(more);
+    let run = fetchrl(&args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}
+
 /// `train` of DDPG on Reach into `out`, small: 20 episodes an epoch, 20 test episodes, seed 1,
 /// then `more`.
 fn small_reach<'a>(out: &'a str, more: &[&'a str]) -> Vec<&'a str> {
@@ -358,36 +395,7 @@ fn bench_solve_times_reach_to_its_solve_check_and_a_rerun_measures_nothing_again
 fn pick_and_place_eval_splits_success_by_goal_height() {
     let dir = std::env::temp_dir().join(format!("fetchrl-pnp-eval-{}", std::process::id()));
     let d = dir.to_str().unwrap();
-    let tiny = [
-        "--set",
-        "episodes_per_epoch=2",
-        "--set",
-        "updates_per_episode=2",
-        "--set",
-        "agent.batch_size=32",
-        "--set",
-        "agent.hidden=[16]",
-        "--set",
-        "eval_episodes=2",
-    ];
-    let mut args = vec![
-        "train",
-        "--single-process",
-        "--task",
-        "pick_and_place",
-        "--epochs",
-        "1",
-        "--out",
-        d,
-        "--quiet",
-    ];
-    args.extend_from_slice(&tiny);
-    let out = fetchrl(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    train_tiny("pick_and_place", d, &[]);
     // The fast preset (the default) starts half of Pick-and-Place's training episodes grasped.
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     assert!(cfg.contains("grasped_starts = 0.5"), "{cfg}");
@@ -418,32 +426,7 @@ fn pick_and_place_eval_splits_success_by_goal_height() {
 fn eval_target_refuses_sac_and_the_solved_policy() {
     let dir = std::env::temp_dir().join(format!("fetchrl-sac-target-{}", std::process::id()));
     let d = dir.to_str().unwrap();
-    let out = fetchrl(&[
-        "train",
-        "--single-process",
-        "--task",
-        "reach",
-        "--algo",
-        "sac",
-        "--epochs",
-        "1",
-        "--set",
-        "episodes_per_epoch=2",
-        "--set",
-        "updates_per_episode=2",
-        "--set",
-        "agent.batch_size=32",
-        "--set",
-        "eval_episodes=2",
-        "--out",
-        d,
-        "--quiet",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    train_tiny("reach", d, &["--algo", "sac"]);
     let out = fetchrl(&["eval", "--checkpoint", d, "--target", "--episodes", "2"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
