@@ -98,6 +98,7 @@ impl Trainer {
     ) -> Result<evaluator::SolvedAt, evaluator::SolvedError> {
         evaluator::solved::load(run, &mut self.policy, &mut self.core.norm)
     }
+
     /// Acts with the actor's target network instead of the actor: the Polyak average of the
     /// last ~1/τ target steps, which moves less from one epoch to the next. `false` for SAC,
     /// which keeps no target actor.
