@@ -332,11 +332,16 @@ fn rows(groups: &Groups) -> Vec<Row> {
 }
 
 /// "300", "226 of 400" for a run stopped short, or "99 (solved at 98)" for one stopped after its
-/// solve check passed (`bench solve` trains until then: its configured epochs mean nothing).
+/// solve check passed (`bench solve` trains until then: its configured epochs mean nothing). A
+/// paper-preset run configured shorter than the study is "25 of the study's 400": its row
+/// stands beside the study's numbers, which are of 400.
 fn epochs_trained(r: &Run) -> String {
     let last = r.epochs.last().map_or(0, |m| m.epoch);
     let solved = r.epochs.iter().find(|m| m.solve.is_some_and(|c| c.solved));
     match solved {
+        _ if r.cfg.preset == Preset::Paper && last >= r.cfg.epochs && last < study::EPOCHS => {
+            format!("{last} of the study's {}", study::EPOCHS)
+        }
         _ if last >= r.cfg.epochs => last.to_string(),
         Some(m) => format!("{last} (solved at {})", m.epoch),
         None => format!("{last} of {}", r.cfg.epochs),
@@ -540,7 +545,7 @@ fn time_cells(t: &Timing) -> Vec<String> {
         t.algo.to_string(),
         fmt_opt(t.epoch_s, 2),
         t.source.clone(),
-        format!("{:.1}", s.total_s / 400.0),
+        format!("{:.1}", s.total_s / study::EPOCHS as f64),
         match (t.total_min, t.total_epochs) {
             (Some(m), Some(e)) => format!("{m:.1} min ({e} epochs)"),
             _ => "—".into(),
@@ -777,6 +782,19 @@ mod tests {
         ))
         .ok();
         assert_eq!(epochs_trained(&r), "3 (solved at 2)");
+    }
+
+    #[test]
+    fn a_paper_preset_run_shorter_than_the_study_says_the_study_s_epochs() {
+        let mut r = run_with(&[0.5, 0.9, 0.9], 1.0);
+        r.cfg.epochs = 3;
+        r.cfg.preset = Preset::Paper;
+        assert_eq!(epochs_trained(&r), "3 of the study's 400");
+        r.cfg.epochs = 400;
+        assert_eq!(epochs_trained(&r), "3 of 400");
+        r.cfg.preset = Preset::Fast;
+        r.cfg.epochs = 3;
+        assert_eq!(epochs_trained(&r), "3");
     }
 
     #[test]

@@ -202,7 +202,7 @@ pub fn epoch_times(times: &[Timing], out: &Path, name: &str) -> Result<()> {
         .map(|t| {
             t.epoch_s
                 .unwrap_or(0.0)
-                .max(study::of(t.task, t.algo).total_s / 400.0)
+                .max(study::of(t.task, t.algo).total_s / study::EPOCHS as f64)
         })
         .fold(1.0, f64::max);
     // Room above the tallest bar for the task names, and above those for the legend.
@@ -237,7 +237,7 @@ pub fn epoch_times(times: &[Timing], out: &Path, name: &str) -> Result<()> {
                         .iter()
                         .find(|t| t.task == *task && t.algo == *algo)
                         .and_then(|t| t.epoch_s);
-                    let theirs = study::of(*task, *algo).total_s / 400.0;
+                    let theirs = study::of(*task, *algo).total_s / study::EPOCHS as f64;
                     chart.draw_series(std::iter::once(Rectangle::new(
                         [(x0 + 0.12, 0.0), (x0 + 0.24, theirs)],
                         c.mix(0.3).filled(),

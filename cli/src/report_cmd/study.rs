@@ -6,6 +6,9 @@
 use agents::Algo;
 use fetch_env::Task;
 
+/// The study's epochs a run (its Table 1 is the time of 400).
+pub const EPOCHS: usize = 400;
+
 pub struct Study {
     /// What the study says of the final success rate (read off its curves, in its words).
     pub success: &'static str,
@@ -13,7 +16,7 @@ pub struct Study {
     pub first: &'static str,
     /// Our target for success over 100 test episodes at the end (None: the study reports failure).
     pub target: Option<f64>,
-    /// Table 1: seconds for 400 epochs.
+    /// Table 1: seconds for [`EPOCHS`] epochs.
     pub total_s: f64,
 }
 
