@@ -3,13 +3,16 @@
 use mlp::{Matmul, Mlp, Workspace};
 use serde::Serialize;
 
-/// A training batch, already normalised: row i is (s_i, a_i, r_i, s'_i), the goal part of s.
-/// `obs` and `next_obs` are `len × input_dim`, `actions` `len × action_dim`, `rewards` `len`.
+/// A training batch, already normalised: row i is (s_i, a_i, r_i, s'_i, γ_i), the goal part of s;
+/// the TD target is r_i + γ_i · V'(s'_i). γ_i is the config's γ for one-step rows and γ^k when r_i
+/// sums k rewards and s'_i is k steps on. `obs` and `next_obs` are `len × input_dim`, `actions`
+/// `len × action_dim`, `rewards` and `discounts` `len`.
 #[derive(Debug, Clone, Copy)]
 pub struct Batch<'a> {
     pub obs: &'a [f32],
     pub actions: &'a [f32],
     pub rewards: &'a [f32],
+    pub discounts: &'a [f32],
     pub next_obs: &'a [f32],
 }
 

@@ -11,7 +11,6 @@ use crate::common::{
 pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
     let cfg = &agent.cfg;
     let (b, s_dim, a_dim) = (cfg.batch_size, cfg.input_dim, cfg.action_dim);
-    let gamma = cfg.gamma as f32;
     let (lo, hi) = target_bounds(cfg.gamma, cfg.clip_target);
     let l2 = (2.0 * cfg.action_l2 / (b * a_dim) as f64) as f32;
     let nets = &agent.nets;
@@ -27,9 +26,9 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
                 rows(batch.next_obs, &r, s_dim),
                 rows(batch.actions, &r, a_dim),
             );
-            let reward = &batch.rewards[r.clone()];
+            let (reward, discount) = (&batch.rewards[r.clone()], &batch.discounts[r.clone()]);
 
-            // y = clip(r + γ Q'(s', μ'(s'))). No (1 − done) factor: Fetch episodes end only at the time
+            // y = clip(r + γ Q'(s', μ'(s'))), γ per row. No (1 − done) factor: Fetch episodes end only at the time
             // limit, so every transition bootstraps.
             let a_next = actor_target.forward(s_next, n, &mut sh.actor_aux);
             fill_sa(&mut sh.sa_next, s_next, a_next, s_dim, a_dim, n);
@@ -38,8 +37,8 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
                 n,
                 &mut sh.critic_target[0],
             );
-            for ((y, &r), &q) in sh.y.iter_mut().zip(reward).zip(q_next) {
-                *y = (r + gamma * q).clamp(lo, hi);
+            for (((y, &r), &g), &q) in sh.y.iter_mut().zip(reward).zip(discount).zip(q_next) {
+                *y = (r + g * q).clamp(lo, hi);
             }
 
             // Critic: mean (Q(s, a) − y)².

@@ -12,7 +12,6 @@ use crate::common::{
 pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) -> Metrics {
     let cfg = &agent.cfg;
     let (b, s_dim, a_dim) = (cfg.batch_size, cfg.input_dim, cfg.action_dim);
-    let gamma = cfg.gamma as f32;
     let (lo, hi) = target_bounds(cfg.gamma, cfg.clip_target);
     // α as it stands before this update's temperature step (Stable-Baselines3's order).
     let alpha = agent.nets.log_alpha.exp() as f32;
@@ -28,7 +27,7 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
                 rows(batch.next_obs, &r, s_dim),
                 rows(batch.actions, &r, a_dim),
             );
-            let reward = &batch.rewards[r.clone()];
+            let (reward, discount) = (&batch.rewards[r.clone()], &batch.discounts[r.clone()]);
             let xi = rows(&noise.next, &r, a_dim);
 
             // a' ~ π(·|s') with its log-probability.
@@ -47,8 +46,8 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
             let q2 = nets.critic_targets[1].forward(sa_next, n, t1);
             // Soft target: y = clip(r + γ (min Q'(s', a') − α log π(a'|s'))); no done mask.
             for i in 0..n {
-                sh.y[i] =
-                    (reward[i] + gamma * (q1[i].min(q2[i]) - alpha * sh.logp[i])).clamp(lo, hi);
+                sh.y[i] = (reward[i] + discount[i] * (q1[i].min(q2[i]) - alpha * sh.logp[i]))
+                    .clamp(lo, hi);
             }
 
             fill_sa(&mut sh.sa, s, a, s_dim, a_dim, n);

@@ -9,7 +9,6 @@ use crate::common::{
 pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) -> Metrics {
     let cfg = &agent.cfg;
     let (b, s_dim, a_dim) = (cfg.batch_size, cfg.input_dim, cfg.action_dim);
-    let gamma = cfg.gamma as f32;
     let (lo, hi) = target_bounds(cfg.gamma, cfg.clip_target);
     let (sigma, c) = (cfg.td3.policy_noise as f32, cfg.td3.noise_clip as f32);
     let nets = &agent.nets;
@@ -25,7 +24,7 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
                 rows(batch.next_obs, &r, s_dim),
                 rows(batch.actions, &r, a_dim),
             );
-            let reward = &batch.rewards[r.clone()];
+            let (reward, discount) = (&batch.rewards[r.clone()], &batch.discounts[r.clone()]);
             let xi = rows(&noise.next, &r, a_dim);
 
             // Target policy smoothing: a' = clip(μ'(s') + clip(σ·ξ, −c, c), −1, 1).
@@ -39,8 +38,9 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
             let q1 = nets.critic_targets[0].forward(sa_next, n, t0);
             let q2 = nets.critic_targets[1].forward(sa_next, n, t1);
             // Clipped double-Q: y = clip(r + γ min(Q'1, Q'2)); no done mask (time-limit-only episodes).
-            for (((y, &r), &q1), &q2) in sh.y.iter_mut().zip(reward).zip(q1).zip(q2) {
-                *y = (r + gamma * q1.min(q2)).clamp(lo, hi);
+            let targets = sh.y.iter_mut().zip(reward).zip(discount).zip(q1).zip(q2);
+            for ((((y, &r), &g), &q1), &q2) in targets {
+                *y = (r + g * q1.min(q2)).clamp(lo, hi);
             }
 
             // Both critics regress onto the same target: loss = MSE(Q1, y) + MSE(Q2, y).

@@ -46,10 +46,12 @@ fn bf16_updates_track_f32_updates() {
                 .into_iter()
                 .map(|u| if u < 0.3 { 0.0 } else { -1.0 })
                 .collect();
+            let discounts = vec![0.98; b];
             let batch = Batch {
                 obs: &obs,
                 actions: &actions,
                 rewards: &rewards,
+                discounts: &discounts,
                 next_obs: &next_obs,
             };
             let m32 = f32_agent.update(&batch);

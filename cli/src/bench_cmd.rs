@@ -85,11 +85,13 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     }
 }
 
-/// Random inputs shaped like a normalised Fetch batch (obs ++ goal clipped to ±5, rewards −1/0).
+/// Random inputs shaped like a normalised Fetch batch (obs ++ goal clipped to ±5, rewards −1/0) of
+/// 3-step rows: discounts γ^k, k ∈ {1, 2, 3}, γ = 0.98 (k < 3 where an episode's end cuts the sum).
 pub struct RandomBatch {
     pub obs: Vec<f32>,
     pub actions: Vec<f32>,
     pub rewards: Vec<f32>,
+    pub discounts: Vec<f32>,
     pub next_obs: Vec<f32>,
 }
 
@@ -110,10 +112,14 @@ impl RandomBatch {
             .into_iter()
             .map(|x| if x > 0.5 { 0.0 } else { -1.0 })
             .collect();
+        let discounts = (0..b)
+            .map(|_| 0.98_f32.powi(rng.gen_range(1..=3)))
+            .collect();
         RandomBatch {
             obs,
             actions,
             rewards,
+            discounts,
             next_obs,
         }
     }
@@ -122,6 +128,7 @@ impl RandomBatch {
             obs: &self.obs,
             actions: &self.actions,
             rewards: &self.rewards,
+            discounts: &self.discounts,
             next_obs: &self.next_obs,
         }
     }

@@ -159,6 +159,11 @@ fn dump(algo: Algo, updates: usize, threads: usize, out: PathBuf) -> Result<()> 
             &data.rewards,
         ));
         tensors.push(Tensor::from_slice(
+            format!("batch{k}.discounts"),
+            vec![b, 1],
+            &data.discounts,
+        ));
+        tensors.push(Tensor::from_slice(
             format!("batch{k}.next_obs"),
             vec![b, s],
             &data.next_obs,

@@ -47,6 +47,8 @@ impl std::fmt::Display for Preset {
 /// Bounds that catch a typo (an extra zero) rather than a choice.
 const MAX_UPDATES_PER_EPISODE: usize = 100_000;
 const MAX_REPLAY_K: usize = 64;
+/// Longer sums than an episode's 50 steps are the same as 50.
+const MAX_N_STEP: usize = fetch_env::MAX_EPISODE_STEPS;
 
 /// Everything a training run is made of.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -402,6 +404,12 @@ impl TrainConfig {
                 self.replay.replay_k
             )));
         }
+        if !(1..=MAX_N_STEP).contains(&self.replay.n_step) {
+            return Err(ConfigError::Invalid(format!(
+                "replay.n_step = {} must be in 1..={MAX_N_STEP} (1 is HER's one-step target)",
+                self.replay.n_step
+            )));
+        }
         for (name, v) in [
             ("replay.obs_clip", f64::from(self.replay.obs_clip)),
             ("replay.norm_eps", self.replay.norm_eps),
@@ -621,6 +629,8 @@ mod tests {
         assert!(r(&["agent.learning_rate=1"]).contains("learning_rate"));
         assert!(r(&["epochs"]).contains("section.field=value"));
         assert!(r(&["agent.input_dim=10"]).contains("input_dim"));
+        assert!(r(&["replay.n_step=0"]).contains("replay.n_step = 0"));
+        assert!(r(&["replay.n_step=51"]).contains("replay.n_step = 51"));
         // Push's gripper is blocked: nothing to start holding.
         assert!(r(&["grasped_starts=0.5"]).contains("(only pick_and_place)"));
         let pnp = |v: &str| {

@@ -7,7 +7,7 @@ use fetch_env::{GoalReward, MAX_EPISODE_STEPS};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use replay::{
-    Episode, EpisodeError, EpisodeShape, Normalizers, RawBatch, ReplayBuffer, TrainBatch,
+    Episode, EpisodeError, EpisodeShape, Normalizers, RawBatch, ReplayBuffer, Returns, TrainBatch,
 };
 use serde::{Deserialize, Serialize};
 
@@ -140,13 +140,23 @@ impl LearnerCore {
     /// Before the first episode is ingested.
     pub fn update(&mut self) -> Metrics {
         let future_p = self.cfg.replay.future_p();
-        self.buffer
-            .sample(&mut self.rng, future_p, &self.reward, &mut self.raw);
+        let returns = Returns {
+            n_step: self.cfg.replay.n_step,
+            gamma: self.cfg.agent.gamma,
+        };
+        self.buffer.sample(
+            &mut self.rng,
+            future_p,
+            &self.reward,
+            returns,
+            &mut self.raw,
+        );
         self.norm.batch(&self.raw, &mut self.batch);
         let batch = Batch {
             obs: &self.batch.obs,
             actions: &self.batch.actions,
             rewards: &self.batch.rewards,
+            discounts: &self.batch.discounts,
             next_obs: &self.batch.next_obs,
         };
         let m = self.agent.update(&batch);

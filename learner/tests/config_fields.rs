@@ -46,6 +46,7 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("replay.obs_clip", Ok("0.0")),
     ("replay.norm_eps", Ok("0.0")),
     ("replay.norm_clip", Ok("-5.0")),
+    ("replay.n_step", Ok("0")),
     ("transport.max_actors", Ok("0")),
     ("transport.episode_queue", Ok("0")),
     (

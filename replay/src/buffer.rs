@@ -23,6 +23,12 @@ pub struct ReplayConfig {
     pub norm_eps: f64,
     /// Normalised values are clipped to ±norm_clip. 5.
     pub norm_clip: f32,
+    /// Rewards summed per sampled row before bootstrapping: the target is
+    /// Σ_{j<k} γ^j r_{t+j} + γ^k Q'(s_{t+k}) with k = min(n_step, T − t), every reward taken
+    /// against the row's (relabelled) goal. 1 is HER's one-step target; larger n carries a sparse
+    /// success back faster at the cost of bias from the exploring behaviour policy (MHER,
+    /// Yang et al. 2021).
+    pub n_step: usize,
 }
 
 impl Default for ReplayConfig {
@@ -33,6 +39,7 @@ impl Default for ReplayConfig {
             obs_clip: 200.0,
             norm_eps: 0.01,
             norm_clip: 5.0,
+            n_step: 1,
         }
     }
 }
@@ -63,9 +70,15 @@ pub struct RawBatch {
     pub next_obs: Vec<f32>,
     pub goal: Vec<f32>,
     pub actions: Vec<f32>,
+    /// The n-step reward sum Σ_{j<k} γ^j r_{t+j} (the one-step reward when n_step is 1).
     pub rewards: Vec<f32>,
-    /// Achieved goal after the action (what the reward is computed from).
+    /// γ^k: the bootstrap's discount for `next_obs`, which is step t + k.
+    pub discounts: Vec<f32>,
+    /// Achieved goal after the action, step t + 1 (the one-step reward is computed from it).
     pub achieved_next: Vec<f32>,
+    /// Scratch: (episode slot, t) of each row, and one step's rewards.
+    origin: Vec<(usize, usize)>,
+    step_rewards: Vec<f32>,
 }
 
 impl RawBatch {
@@ -77,9 +90,19 @@ impl RawBatch {
             goal: vec![0.0; rows * shape.goal_dim],
             actions: vec![0.0; rows * shape.action_dim],
             rewards: vec![0.0; rows],
+            discounts: vec![0.0; rows],
             achieved_next: vec![0.0; rows * shape.goal_dim],
+            origin: vec![(0, 0); rows],
+            step_rewards: vec![0.0; rows],
         }
     }
+}
+
+/// How sampled rows' targets are formed: the rewards summed before bootstrapping, and γ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Returns {
+    pub n_step: usize,
+    pub gamma: f64,
 }
 
 /// Episodes in a ring: once full, the oldest episode is overwritten.
@@ -155,25 +178,65 @@ impl ReplayBuffer {
     }
 
     /// Samples `out.rows` transitions uniformly over stored episodes and steps, relabels goals with
-    /// HER 'future' and recomputes rewards with `reward` (batched). Allocates nothing.
+    /// HER 'future', and recomputes each row's rewards against its goal with `reward` (batched,
+    /// one call per step of the n-step sum). Allocates nothing.
     ///
     /// # Panics
-    /// When the buffer is empty.
+    /// When the buffer is empty or `returns.n_step` is 0.
     pub fn sample(
         &self,
         rng: &mut impl Rng,
         future_p: f64,
         reward: &GoalReward,
+        returns: Returns,
         out: &mut RawBatch,
     ) {
         assert!(self.episodes() > 0, "sampling from an empty replay buffer");
+        assert!(returns.n_step > 0, "n_step must be at least 1");
         let n = self.episodes();
         for i in 0..out.rows {
             let e = rng.gen_range(0..n);
             let (t, future) = her_indices(rng, self.shape.steps, future_p);
             self.write_row(e, t, future, i, out);
+            out.origin[i] = (e, t);
         }
-        reward.compute_reward(&out.achieved_next, &out.goal, &mut out.rewards);
+        if returns.n_step == 1 {
+            reward.compute_reward(&out.achieved_next, &out.goal, &mut out.rewards);
+            out.discounts.fill(returns.gamma as f32);
+        } else {
+            self.n_step_returns(reward, returns, out);
+        }
+    }
+
+    /// Rewards r_{t+j} for j = n−1 down to 0 (so `achieved_next` ends at step t + 1), summed with
+    /// γ^j where t + j is still inside the episode; `next_obs` moved to step t + k.
+    fn n_step_returns(&self, reward: &GoalReward, returns: Returns, out: &mut RawBatch) {
+        let s = self.shape;
+        let (od, gd) = (s.obs_dim, s.goal_dim);
+        let horizon = |t: usize| returns.n_step.min(s.steps - t);
+        out.rewards.fill(0.0);
+        for j in (0..returns.n_step).rev() {
+            for (i, &(e, t)) in out.origin.iter().enumerate() {
+                if j < horizon(t) {
+                    let src = (e * (s.steps + 1) + t + 1 + j) * gd;
+                    out.achieved_next[i * gd..(i + 1) * gd]
+                        .copy_from_slice(&self.achieved[src..src + gd]);
+                }
+            }
+            reward.compute_reward(&out.achieved_next, &out.goal, &mut out.step_rewards);
+            let discount = returns.gamma.powi(j as i32) as f32;
+            for (i, &(_, t)) in out.origin.iter().enumerate() {
+                if j < horizon(t) {
+                    out.rewards[i] += discount * out.step_rewards[i];
+                }
+            }
+        }
+        for (i, &(e, t)) in out.origin.iter().enumerate() {
+            let k = horizon(t);
+            let src = (e * (s.steps + 1) + t + k) * od;
+            out.next_obs[i * od..(i + 1) * od].copy_from_slice(&self.obs[src..src + od]);
+            out.discounts[i] = returns.gamma.powi(k as i32) as f32;
+        }
     }
 
     fn write_row(&self, e: usize, t: usize, future: Option<usize>, i: usize, out: &mut RawBatch) {
@@ -307,6 +370,7 @@ impl Normalizers {
         }
         out.actions.copy_from_slice(&raw.actions);
         out.rewards.copy_from_slice(&raw.rewards);
+        out.discounts.copy_from_slice(&raw.discounts);
     }
 }
 
@@ -317,6 +381,8 @@ pub struct TrainBatch {
     pub next_obs: Vec<f32>,
     pub actions: Vec<f32>,
     pub rewards: Vec<f32>,
+    /// Per-row bootstrap discount γ^k.
+    pub discounts: Vec<f32>,
 }
 
 impl TrainBatch {
@@ -326,6 +392,7 @@ impl TrainBatch {
             next_obs: vec![0.0; rows * input_dim],
             actions: vec![0.0; rows * action_dim],
             rewards: vec![0.0; rows],
+            discounts: vec![0.0; rows],
         }
     }
 }

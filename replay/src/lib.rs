@@ -6,6 +6,8 @@ mod buffer;
 mod episode;
 mod normalizer;
 
-pub use buffer::{her_indices, Normalizers, RawBatch, ReplayBuffer, ReplayConfig, TrainBatch};
+pub use buffer::{
+    her_indices, Normalizers, RawBatch, ReplayBuffer, ReplayConfig, Returns, TrainBatch,
+};
 pub use episode::{Episode, EpisodeError, EpisodeShape};
 pub use normalizer::Normalizer;

@@ -61,7 +61,7 @@ def check(binary, algo, work):
     load_into(agent, t, "init.")
     failures, worst_g, worst_p = [], 0.0, 0.0
     for k in range(k_updates):
-        args = [t[f"batch{k}.{n}"] for n in ("obs", "actions", "rewards", "next_obs")]
+        args = [t[f"batch{k}.{n}"] for n in ("obs", "actions", "rewards", "discounts", "next_obs")]
         args += [t[f"noise{k}.next"], t[f"noise{k}.current"]]
         agent.update(*args)
         if k == 0:

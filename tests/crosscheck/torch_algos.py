@@ -68,18 +68,19 @@ class Agent:
                 for pt, po in zip(t.parameters(), o.parameters()):
                     pt.mul_(1.0 - tau).add_(po, alpha=tau)
 
-    def update(self, obs, act, rew, next_obs, noise_next, noise_cur):
+    def update(self, obs, act, rew, disc, next_obs, noise_next, noise_cur):
+        """`disc` is each row's bootstrap discount: γ for a one-step row, γ^k for a k-step sum."""
         self.updates += 1
         algo = self.cfg["algo"]
         return {"ddpg": self._ddpg, "td3": self._td3, "sac": self._sac}[algo](
-            obs, act, rew, next_obs, noise_next, noise_cur)
+            obs, act, rew, disc, next_obs, noise_next, noise_cur)
 
-    def _ddpg(self, obs, act, rew, next_obs, *_):
+    def _ddpg(self, obs, act, rew, disc, next_obs, *_):
         cfg, (lo, hi) = self.cfg, self.bounds()
         critic, actor = self.critics[0], self.actor
         with torch.no_grad():
             a2 = self.actor_target(next_obs)
-            y = (rew + cfg["gamma"] * self.critic_targets[0](torch.cat([next_obs, a2], 1))).clamp(lo, hi)
+            y = (rew + disc * self.critic_targets[0](torch.cat([next_obs, a2], 1))).clamp(lo, hi)
         q = critic(torch.cat([obs, act], 1))
         critic_loss = (q - y).pow(2).mean()
         pi = actor(obs)
@@ -103,7 +104,7 @@ class Agent:
         for opt in self.critic_opts:
             opt.step()
 
-    def _td3(self, obs, act, rew, next_obs, noise_next, _):
+    def _td3(self, obs, act, rew, disc, next_obs, noise_next, _):
         cfg, (lo, hi) = self.cfg, self.bounds()
         t = cfg["td3"]
         with torch.no_grad():
@@ -111,7 +112,7 @@ class Agent:
             a2 = (self.actor_target(next_obs) + smooth).clamp(-1.0, 1.0)
             sa2 = torch.cat([next_obs, a2], 1)
             q2 = torch.min(self.critic_targets[0](sa2), self.critic_targets[1](sa2))
-            y = (rew + cfg["gamma"] * q2).clamp(lo, hi)
+            y = (rew + disc * q2).clamp(lo, hi)
         self._critic_step(obs, act, y)
         if self.updates % t["policy_delay"] == 0:
             pi = self.actor(obs)
@@ -132,7 +133,7 @@ class Agent:
         logp = logp - (2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(1, keepdim=True)
         return a, logp
 
-    def _sac(self, obs, act, rew, next_obs, noise_next, noise_cur):
+    def _sac(self, obs, act, rew, disc, next_obs, noise_next, noise_cur):
         cfg, (lo, hi) = self.cfg, self.bounds()
         s = cfg["sac"]
         alpha = self.log_alpha.detach().exp()
@@ -140,7 +141,7 @@ class Agent:
             a2, logp2 = self._sample(self.actor(next_obs), noise_next)
             sa2 = torch.cat([next_obs, a2], 1)
             q2 = torch.min(self.critic_targets[0](sa2), self.critic_targets[1](sa2))
-            y = (rew + cfg["gamma"] * (q2 - alpha * logp2)).clamp(lo, hi)
+            y = (rew + disc * (q2 - alpha * logp2)).clamp(lo, hi)
         self._critic_step(obs, act, y)
         a, logp = self._sample(self.actor(obs), noise_cur)
         sa = torch.cat([obs, a], 1)
