@@ -360,7 +360,7 @@ fn an_initialised_learner_serves_its_config_to_an_actor_with_nothing() {
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut l = learner(&dir, &args, "learner.log", Some(token));
     let d = dir.to_str().unwrap();
-    let _evaluator = Proc::spawn(
+    let evaluator = Proc::spawn(
         &["evaluator", "--run-dir", d, "--wait-config-s", "30"],
         dir.join("evaluator.log"),
     );
@@ -402,12 +402,14 @@ fn an_initialised_learner_serves_its_config_to_an_actor_with_nothing() {
         s["episodes"].as_u64().unwrap_or(0) > 0
     });
     assert_eq!(s["actors"][0]["transport"], "grpc", "{s}");
+    // The learner waits for the evaluator's verdict on its last epoch, so an evaluator that never
+    // heard the run shows up here: both logs say which.
+    let ended = l.wait_for(Duration::from_secs(120));
     assert!(
-        l.wait_for(Duration::from_secs(120))
-            .expect("the learner finishes its 3 epochs")
-            .success(),
-        "{}",
-        l.output()
+        ended.is_some_and(|e| e.success()),
+        "the learner finishes its 3 epochs ({ended:?})\nlearner:\n{}\nevaluator:\n{}",
+        l.output(),
+        evaluator.output()
     );
     assert!(
         actor

@@ -132,7 +132,9 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
             if let Some(e) = args.spec.epochs {
                 cfg.epochs = e;
             }
-            std::fs::write(run.join("config.toml"), cfg.to_toml())?;
+            let path = run.join("config.toml");
+            cfg.write(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
             (cfg, run.clone(), true)
         }
         None => {

@@ -136,7 +136,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         let path = dir.join("config.toml");
         if !path.exists() {
             let cfg = checkpoint::load_config(dir)?;
-            std::fs::write(&path, cfg.to_toml())
+            cfg.write(&path)
                 .with_context(|| format!("writing {}", path.display()))?;
         }
     } else if args.init {
@@ -229,7 +229,7 @@ fn fetch_run_config(
         .with_context(|| format!("in the config served by {url}"))?;
     std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let path = run_dir.join("config.toml");
-    std::fs::write(&path, &reply.config_toml)
+    learner::config::write_config_text(&path, &reply.config_toml)
         .with_context(|| format!("writing {}", path.display()))?;
     Ok((cfg, reply.run_id))
 }

@@ -274,7 +274,9 @@ pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainCo
         &overrides,
     )?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
+    let path = out.join("config.toml");
+    cfg.write(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
     // A fresh run starts a fresh metrics file.
     std::fs::write(out.join("metrics.jsonl"), "")?;
     Ok(cfg)
