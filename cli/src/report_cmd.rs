@@ -129,14 +129,15 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
     Ok(runs)
 }
 
-/// What a group's runs were trained with: the preset, and the share of grasped starts — a
-/// change to the task's start states, so runs with it never share a row or a curve with runs
-/// without.
+/// What a group's runs were trained with: the preset, the share of grasped starts (a change to
+/// the task's start states) and the return horizon (`replay.n_step`, a change to the targets), so
+/// runs that differ in either never share a row or a curve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Setup {
     pub preset: Preset,
     /// `grasped_starts` in thousandths (a share in [0, 1] as an orderable key).
     grasped_permille: u16,
+    n_step: usize,
 }
 
 impl Setup {
@@ -144,41 +145,47 @@ impl Setup {
         Setup {
             preset: cfg.preset,
             grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
+            n_step: cfg.replay.n_step,
         }
     }
 
-    /// The name in figure files: `fast`, `fast-grasped500`.
+    /// The name in figure files: `fast`, `fast-grasped500`, `fast-grasped500-n3`.
     pub fn slug(&self) -> String {
-        match self.grasped_permille {
-            0 => self.preset.to_string(),
-            g => format!("{}-grasped{g}", self.preset),
+        let mut s = self.preset.to_string();
+        if self.grasped_permille > 0 {
+            s += &format!("-grasped{}", self.grasped_permille);
         }
+        if self.n_step != 1 {
+            s += &format!("-n{}", self.n_step);
+        }
+        s
     }
 
-    /// The name in captions: `fast preset`, `fast preset, grasped starts 0.5`.
+    /// The name in captions: `fast preset`, `fast preset, grasped starts 0.5, 3-step returns`.
     pub fn title(&self) -> String {
-        match self.grasped_permille {
-            0 => format!("{} preset", self.preset),
-            _ => format!("{} preset, {}", self.preset, self.grasped()),
-        }
+        format!("{} preset{}", self.preset, self.qualifiers())
     }
 
-    fn grasped(&self) -> String {
-        format!(
-            "grasped starts {}",
-            f64::from(self.grasped_permille) / 1000.0
-        )
+    /// What sets this setup apart from its preset's plain runs: `, grasped starts 0.5`.
+    fn qualifiers(&self) -> String {
+        let mut s = String::new();
+        if self.grasped_permille > 0 {
+            s += &format!(
+                ", grasped starts {}",
+                f64::from(self.grasped_permille) / 1000.0
+            );
+        }
+        if self.n_step != 1 {
+            s += &format!(", {}-step returns", self.n_step);
+        }
+        s
     }
 }
 
 impl std::fmt::Display for Setup {
-    /// `fast`, or `fast, grasped starts 0.5`.
+    /// `fast`, or `fast, grasped starts 0.5, 3-step returns`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.preset)?;
-        if self.grasped_permille > 0 {
-            write!(f, ", {}", self.grasped())?;
-        }
-        Ok(())
+        write!(f, "{}{}", self.preset, self.qualifiers())
     }
 }
 
@@ -824,5 +831,38 @@ mod tests {
             .map(|r| result_cells(r)[0].clone())
             .collect();
         assert_eq!(table, ["fast", "fast, grasped starts 0.5"]);
+    }
+
+    #[test]
+    fn runs_with_other_return_horizons_are_a_group_of_their_own() {
+        let one_step = run_with(&[0.5; 4], 9.0);
+        let mut three_step = run_with(&[0.9; 4], 9.0);
+        three_step.cfg.replay.n_step = 3;
+        let mut both = run_with(&[0.9; 4], 9.0);
+        both.cfg.replay.n_step = 3;
+        both.cfg.grasped_starts = 0.5;
+        let runs = [one_step, three_step, both];
+        let g = group(&runs);
+        let names: Vec<(String, String, String, usize)> = g
+            .iter()
+            .map(|((s, _, _), rs)| (s.to_string(), s.slug(), s.title(), rs.len()))
+            .collect();
+        let row = |a: &str, b: &str, c: &str| (a.to_string(), b.to_string(), c.to_string(), 1);
+        assert_eq!(
+            names,
+            [
+                row("fast", "fast", "fast preset"),
+                row(
+                    "fast, 3-step returns",
+                    "fast-n3",
+                    "fast preset, 3-step returns"
+                ),
+                row(
+                    "fast, grasped starts 0.5, 3-step returns",
+                    "fast-grasped500-n3",
+                    "fast preset, grasped starts 0.5, 3-step returns"
+                ),
+            ]
+        );
     }
 }
