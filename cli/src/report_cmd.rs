@@ -713,9 +713,12 @@ mod tests {
                 .expect("metrics")
             })
             .collect();
+        let mut cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
+        // One-step returns, as every run in results/study: the plain setup of the tests below.
+        cfg.replay.n_step = 1;
         Run {
             dir: PathBuf::from("x"),
-            cfg: TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg),
+            cfg,
             epochs,
             eval: None,
         }

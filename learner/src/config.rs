@@ -219,6 +219,7 @@ impl TrainConfig {
         };
         let mut updates_per_episode = 40;
         let mut grasped_starts = 0.0;
+        let mut replay = ReplayConfig::default();
         if preset == Preset::Fast {
             agent.batch_size = 1024;
             agent.matmul = mlp::Matmul::Bf16;
@@ -228,6 +229,12 @@ impl TrainConfig {
             // them DDPG was solved on 3 seeds of 3 (epochs 92-101), TD3 on 2 of 2 (143, 148).
             if task.can_hold_object() {
                 grasped_starts = 0.5;
+            }
+            // 3-step returns (results/benchmarks/recipes.md): Push solved at epochs 133, 132,
+            // 101 against 189, 235+, 121 (DDPG) and 147, 126 against 172, 190 (TD3). Not on
+            // Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are not measured yet.
+            if task == Task::Push && algo != Algo::Sac {
+                replay.n_step = 3;
             }
         }
         agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
@@ -244,7 +251,7 @@ impl TrainConfig {
             reward_type: RewardType::Sparse,
             grasped_starts,
             agent,
-            replay: ReplayConfig::default(),
+            replay,
             transport: TransportConfig::default(),
             grpc: GrpcConfig::default(),
             solve: SolveConfig::default(),
@@ -593,6 +600,15 @@ mod tests {
         assert_eq!((f.agent.batch_size, f.updates_per_episode), (1024, 5));
         assert_eq!(f.agent.matmul, mlp::Matmul::Bf16);
         assert_eq!("fast".parse::<Preset>(), Ok(Preset::Fast));
+        // 3-step returns: the fast preset's, on Push with DDPG and TD3 only.
+        let n_step = |p, t, a| TrainConfig::preset(p, t, a).replay.n_step;
+        assert_eq!(n_step(Preset::Fast, Task::Push, Algo::Ddpg), 3);
+        assert_eq!(n_step(Preset::Fast, Task::Push, Algo::Td3), 3);
+        assert_eq!(n_step(Preset::Fast, Task::Push, Algo::Sac), 1);
+        assert_eq!(n_step(Preset::Fast, Task::PickAndPlace, Algo::Ddpg), 1);
+        assert_eq!(n_step(Preset::Fast, Task::Slide, Algo::Td3), 1);
+        assert_eq!(n_step(Preset::Paper, Task::Push, Algo::Ddpg), 1);
+        assert_eq!(n_step(Preset::Baselines, Task::Push, Algo::Td3), 1);
         // Grasped starts: the fast preset's, on the one task whose gripper can hold the object;
         // the study's and baselines' settings never had them.
         let grasped = |p, t| TrainConfig::preset(p, t, Algo::Ddpg).grasped_starts;
