@@ -231,8 +231,8 @@ impl TrainConfig {
                 grasped_starts = 0.5;
             }
             // 3-step returns (results/benchmarks/recipes.md): Push solved at epochs 133, 132,
-            // 101 against 189, 235+, 121 (DDPG) and 147, 126 against 172, 190 (TD3). Not on
-            // Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are not measured yet.
+            // 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172, 190, - (TD3).
+            // Not on Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are not measured.
             if task == Task::Push && algo != Algo::Sac {
                 replay.n_step = 3;
             }
