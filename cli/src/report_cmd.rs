@@ -130,26 +130,32 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
 }
 
 /// What a group's runs were trained with: the preset, the share of grasped starts (a change to
-/// the task's start states) and the return horizon (`replay.n_step`, a change to the targets), so
-/// runs that differ in either never share a row or a curve.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+/// the task's start states), the return horizon (`replay.n_step`, a change to the targets) and
+/// the networks' hidden widths, so runs that differ in any never share a row or a curve.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Setup {
     pub preset: Preset,
     /// `grasped_starts` in thousandths (a share in [0, 1] as an orderable key).
     grasped_permille: u16,
     n_step: usize,
+    /// The hidden widths where they are not those the preset's agent starts from on every task
+    /// (`TrainConfig::preset_agent`: 3 × 256, the paper's SAC 2 × 256).
+    hidden: Option<Vec<usize>>,
 }
 
 impl Setup {
     pub fn of(cfg: &TrainConfig) -> Self {
+        let own = TrainConfig::preset_agent(cfg.preset, cfg.agent.algo).hidden;
         Setup {
             preset: cfg.preset,
             grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
             n_step: cfg.replay.n_step,
+            hidden: (cfg.agent.hidden != own).then(|| cfg.agent.hidden.clone()),
         }
     }
 
-    /// The name in figure files: `fast`, `fast-grasped500`, `fast-grasped500-n3`.
+    /// The name in figure files: `fast`, `fast-grasped500`, `fast-grasped500-n3`,
+    /// `fast-n3-h128-128-128`.
     pub fn slug(&self) -> String {
         let mut s = self.preset.to_string();
         if self.grasped_permille > 0 {
@@ -157,6 +163,9 @@ impl Setup {
         }
         if self.n_step != 1 {
             s += &format!("-n{}", self.n_step);
+        }
+        if let Some(h) = &self.hidden {
+            s += &format!("-h{}", join(h, "-"));
         }
         s
     }
@@ -166,7 +175,8 @@ impl Setup {
         format!("{} preset{}", self.preset, self.qualifiers())
     }
 
-    /// What sets this setup apart from its preset's plain runs: `, grasped starts 0.5`.
+    /// What sets this setup apart from its preset's plain runs: `, grasped starts 0.5`,
+    /// `, 3 × 128 networks`.
     fn qualifiers(&self) -> String {
         let mut s = String::new();
         if self.grasped_permille > 0 {
@@ -178,7 +188,23 @@ impl Setup {
         if self.n_step != 1 {
             s += &format!(", {}-step returns", self.n_step);
         }
+        if let Some(h) = &self.hidden {
+            s += &format!(", {} networks", widths(h));
+        }
         s
+    }
+}
+
+fn join(widths: &[usize], sep: &str) -> String {
+    let w: Vec<String> = widths.iter().map(usize::to_string).collect();
+    w.join(sep)
+}
+
+/// `3 × 128` where every layer is as wide, else `400-300`.
+fn widths(h: &[usize]) -> String {
+    match h {
+        [first, rest @ ..] if rest.iter().all(|w| w == first) => format!("{} × {first}", h.len()),
+        _ => join(h, "-"),
     }
 }
 
@@ -277,7 +303,7 @@ fn solved_at(runs: &[&Run]) -> String {
 fn rows(groups: &Groups) -> Vec<Row> {
     groups
         .iter()
-        .map(|(&(setup, task, algo), runs)| {
+        .map(|(&(ref setup, task, algo), runs)| {
             let evals: Vec<(f64, usize)> = runs.iter().filter_map(|r| r.eval).collect();
             let success = if evals.is_empty() {
                 let last: Vec<String> = runs
@@ -314,7 +340,7 @@ fn rows(groups: &Groups) -> Vec<Row> {
                 .collect();
             let epochs: Vec<String> = runs.iter().map(|r| epochs_trained(r)).collect();
             Row {
-                setup,
+                setup: setup.clone(),
                 task,
                 algo,
                 seeds: runs.iter().map(|r| r.cfg.seed).collect(),
@@ -455,7 +481,7 @@ fn timings(curves: &Groups, timed: &Groups) -> Vec<Timing> {
             let timed_setups: Vec<Setup> = timed
                 .keys()
                 .filter(|(_, t, a)| *t == task && *a == algo)
-                .map(|k| k.0)
+                .map(|k| k.0.clone())
                 .collect();
             let of_cell = |(s, t, a): &(Setup, Task, Algo)| {
                 *t == task && *a == algo && (timed_setups.is_empty() || timed_setups.contains(s))
@@ -583,14 +609,14 @@ pub fn run(args: ReportArgs) -> Result<()> {
 
     let mut images: Vec<(String, String)> = Vec::new();
     let setups: Vec<Setup> = {
-        let mut v: Vec<Setup> = groups.keys().map(|k| k.0).collect();
+        let mut v: Vec<Setup> = groups.keys().map(|k| k.0.clone()).collect();
         v.dedup();
         v
     };
-    for &setup in &setups {
+    for setup in &setups {
         let tasks: Vec<Task> = TASKS
             .into_iter()
-            .filter(|&t| groups.keys().any(|k| k.0 == setup && k.1 == t))
+            .filter(|&t| groups.keys().any(|k| k.0 == *setup && k.1 == t))
             .collect();
         let slug = setup.slug();
         // The 2×2 grid where the setup spans tasks; one that exists for one task (grasped
@@ -714,8 +740,10 @@ mod tests {
             })
             .collect();
         let mut cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
-        // One-step returns, as every run in results/study: the plain setup of the tests below.
+        // One-step returns and 3 x 256 networks, as every run in results/study: the plain
+        // setup of the tests below.
         cfg.replay.n_step = 1;
+        cfg.agent.hidden = vec![256, 256, 256];
         Run {
             dir: PathBuf::from("x"),
             cfg,
@@ -834,6 +862,34 @@ mod tests {
             .map(|r| result_cells(r)[0].clone())
             .collect();
         assert_eq!(table, ["fast", "fast, grasped starts 0.5"]);
+    }
+
+    #[test]
+    fn runs_with_other_networks_are_a_group_of_their_own() {
+        let default = run_with(&[0.5; 4], 9.0);
+        let mut narrow = run_with(&[0.9; 4], 9.0);
+        narrow.cfg.agent.hidden = vec![128, 128, 128];
+        let mut tapered = run_with(&[0.9; 4], 9.0);
+        tapered.cfg.agent.hidden = vec![400, 300];
+        tapered.cfg.replay.n_step = 3;
+        let runs = [default, narrow, tapered];
+        let g = group(&runs);
+        let names: Vec<(String, String, usize)> = g
+            .iter()
+            .map(|((s, _, _), rs)| (s.title(), s.slug(), rs.len()))
+            .collect();
+        let row = |a: &str, b: &str| (a.to_string(), b.to_string(), 1);
+        assert_eq!(
+            names,
+            [
+                row("fast preset", "fast"),
+                row("fast preset, 3 × 128 networks", "fast-h128-128-128"),
+                row(
+                    "fast preset, 3-step returns, 400-300 networks",
+                    "fast-n3-h400-300"
+                ),
+            ]
+        );
     }
 
     #[test]

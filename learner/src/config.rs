@@ -211,12 +211,18 @@ pub enum ConfigError {
 }
 
 impl TrainConfig {
-    /// The preset for `task` and `algo`.
-    pub fn preset(preset: Preset, task: Task, algo: Algo) -> Self {
-        let mut agent = match preset {
+    /// The agent a preset starts from on every task, before its per-task changes: the study's
+    /// networks and rates (`paper`) or OpenAI baselines' (`baselines`, `fast`).
+    pub fn preset_agent(preset: Preset, algo: Algo) -> AgentConfig {
+        match preset {
             Preset::Paper => AgentConfig::paper(algo),
             Preset::Baselines | Preset::Fast => AgentConfig::baselines(algo),
-        };
+        }
+    }
+
+    /// The preset for `task` and `algo`.
+    pub fn preset(preset: Preset, task: Task, algo: Algo) -> Self {
+        let mut agent = Self::preset_agent(preset, algo);
         let mut updates_per_episode = 40;
         let mut grasped_starts = 0.0;
         let mut replay = ReplayConfig::default();
@@ -235,6 +241,11 @@ impl TrainConfig {
             // Not on Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are not measured.
             if task == Task::Push && algo != Algo::Sac {
                 replay.n_step = 3;
+            }
+            // 3 x 128 networks on Push DDPG (recipes.md): solved at epochs 117, 133, 124 with
+            // 3-step returns (3 x 256: 133, 132, 101) at 2.1x less time an epoch side by side.
+            if task == Task::Push && algo == Algo::Ddpg {
+                agent.hidden = vec![128, 128, 128];
             }
         }
         agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
@@ -609,6 +620,15 @@ mod tests {
         assert_eq!(n_step(Preset::Fast, Task::Slide, Algo::Td3), 1);
         assert_eq!(n_step(Preset::Paper, Task::Push, Algo::Ddpg), 1);
         assert_eq!(n_step(Preset::Baselines, Task::Push, Algo::Td3), 1);
+        let hidden = |p, t, a| TrainConfig::preset(p, t, a).agent.hidden;
+        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Ddpg), [128; 3]);
+        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Td3), [256; 3]);
+        assert_eq!(
+            hidden(Preset::Fast, Task::PickAndPlace, Algo::Ddpg),
+            [256; 3]
+        );
+        assert_eq!(hidden(Preset::Paper, Task::Push, Algo::Ddpg), [256; 3]);
+        assert_eq!(hidden(Preset::Baselines, Task::Push, Algo::Ddpg), [256; 3]);
         // Grasped starts: the fast preset's, on the one task whose gripper can hold the object;
         // the study's and baselines' settings never had them.
         let grasped = |p, t| TrainConfig::preset(p, t, Algo::Ddpg).grasped_starts;

@@ -24,8 +24,8 @@ fn colour(algo: Algo) -> RGBColor {
 /// Per epoch: (epoch, median, min, max) over seeds of the smoothed success.
 type Band = Vec<(f64, f64, f64, f64)>;
 
-fn band(groups: &Groups, setup: Setup, task: Task, algo: Algo) -> Band {
-    let Some(runs) = groups.get(&(setup, task, algo)) else {
+fn band(groups: &Groups, setup: &Setup, task: Task, algo: Algo) -> Band {
+    let Some(runs) = groups.get(&(setup.clone(), task, algo)) else {
         return Vec::new();
     };
     let curves: Vec<Vec<f64>> = runs
@@ -66,7 +66,7 @@ fn task_title(task: Task) -> &'static str {
 fn success_panel<'a, DB: DrawingBackend + 'a>(
     area: &'a DrawingArea<DB, Shift>,
     groups: &Groups,
-    setup: Setup,
+    setup: &Setup,
     task: Task,
 ) -> Result<(), Box<dyn std::error::Error + 'a>>
 where
@@ -108,7 +108,9 @@ where
         let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
         poly.extend(b.iter().rev().map(|p| (p.0, p.2)));
         chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.18).filled())))?;
-        let seeds = groups.get(&(setup, task, *algo)).map_or(0, Vec::len);
+        let seeds = groups
+            .get(&(setup.clone(), task, *algo))
+            .map_or(0, Vec::len);
         chart
             .draw_series(LineSeries::new(
                 b.iter().map(|p| (p.0, p.1)),
@@ -160,7 +162,7 @@ macro_rules! both {
 }
 
 /// The study's Figures 2–5 in one: a 2×2 grid of tasks.
-pub fn success_grid(groups: &Groups, setup: Setup, out: &Path, name: &str) -> Result<()> {
+pub fn success_grid(groups: &Groups, setup: &Setup, out: &Path, name: &str) -> Result<()> {
     both!(out, name, (1400, 1000), |root| {
         let title = format!("fetchrl + HER, {}: test success (median over seeds, min–max band, {SMOOTH}-epoch mean)", setup.title());
         let root = root
@@ -181,7 +183,7 @@ pub fn success_grid(groups: &Groups, setup: Setup, out: &Path, name: &str) -> Re
 /// One task's curves, as the study draws each of its Figures 2–5.
 pub fn success_task(
     groups: &Groups,
-    setup: Setup,
+    setup: &Setup,
     task: Task,
     out: &Path,
     name: &str,
