@@ -35,9 +35,15 @@ for cfg in glob.glob("results/study/*/config.toml"):
     if os.path.getsize(os.path.join(os.path.dirname(cfg), "metrics.jsonl")) == 0:
         continue
     c = tomllib.load(open(cfg, "rb"))
-    # Runs with grasped starts are a group of their own (another start-state distribution).
+    # Runs with grasped starts (another start-state distribution), another return horizon or
+    # other networks than the preset's own (3 x 256; the paper's SAC 2 x 256) are groups of their own.
     g = c.get("grasped_starts", 0.0)
-    setup = c["preset"] + (f", grasped starts {g}" if g > 0 else "")
+    n = c.get("replay", {}).get("n_step", 1)
+    h = c["agent"]["hidden"]
+    own = [256, 256] if (c["preset"], c["agent"]["algo"]) == ("paper", "sac") else [256] * 3
+    net = (f"{len(h)} × {h[0]}" if len(set(h)) == 1 else "-".join(map(str, h))) + " networks"
+    setup = (c["preset"] + (f", grasped starts {g}" if g > 0 else "")
+             + (f", {n}-step returns" if n != 1 else "") + (f", {net}" if h != own else ""))
     groups.add((setup, c["task"], c["agent"]["algo"]))
 body = re.search(r"<body([^>]*)>", open(os.path.join(work, "dom.html")).read()).group(1)
 attr = dict(re.findall(r'data-([a-z-]+)="(\d+)"', body))
