@@ -242,9 +242,10 @@ impl TrainConfig {
             if task == Task::Push && algo != Algo::Sac {
                 replay.n_step = 3;
             }
-            // 3 x 128 networks on Push DDPG (recipes.md): solved at epochs 117, 133, 124 with
-            // 3-step returns (3 x 256: 133, 132, 101) at 2.1x less time an epoch side by side.
-            if task == Task::Push && algo == Algo::Ddpg {
+            // 3 x 128 networks on Push (recipes.md), with 3-step returns: DDPG solved at epochs
+            // 117, 133, 124 (3 x 256: 133, 132, 101) at 2.1x less time an epoch side by side;
+            // TD3 at 127, 185, 160 (3 x 256: 147, 126, 147) at 2.4x less: sooner on the clock.
+            if task == Task::Push && algo != Algo::Sac {
                 agent.hidden = vec![128, 128, 128];
             }
         }
@@ -622,7 +623,8 @@ mod tests {
         assert_eq!(n_step(Preset::Baselines, Task::Push, Algo::Td3), 1);
         let hidden = |p, t, a| TrainConfig::preset(p, t, a).agent.hidden;
         assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Ddpg), [128; 3]);
-        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Td3), [256; 3]);
+        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Td3), [128; 3]);
+        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Sac), [256; 3]);
         assert_eq!(
             hidden(Preset::Fast, Task::PickAndPlace, Algo::Ddpg),
             [256; 3]
