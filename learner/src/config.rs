@@ -236,16 +236,13 @@ impl TrainConfig {
             if task.can_hold_object() {
                 grasped_starts = 0.5;
             }
-            // 3-step returns (results/benchmarks/recipes.md): Push solved at epochs 133, 132,
-            // 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172, 190, - (TD3).
-            // Not on Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are not measured.
+            // Push with DDPG or TD3 (results/benchmarks/recipes.md). 3-step returns: solved at
+            // epochs 133, 132, 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172,
+            // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are
+            // not measured. 3 x 128 networks on top: DDPG at 117, 133, 124 at 2.1x less time an
+            // epoch side by side; TD3 at 127, 185, 160 at 2.4x less: sooner on the clock.
             if task == Task::Push && algo != Algo::Sac {
                 replay.n_step = 3;
-            }
-            // 3 x 128 networks on Push (recipes.md), with 3-step returns: DDPG solved at epochs
-            // 117, 133, 124 (3 x 256: 133, 132, 101) at 2.1x less time an epoch side by side;
-            // TD3 at 127, 185, 160 (3 x 256: 147, 126, 147) at 2.4x less: sooner on the clock.
-            if task == Task::Push && algo != Algo::Sac {
                 agent.hidden = vec![128, 128, 128];
             }
         }
