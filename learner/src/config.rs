@@ -238,8 +238,8 @@ impl TrainConfig {
             }
             // Push with DDPG or TD3 (results/benchmarks/recipes.md). 3-step returns: solved at
             // epochs 133, 132, 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172,
-            // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); SAC and Slide are
-            // not measured. 3 x 128 networks on top: DDPG at 117, 133, 124 at 2.1x less time an
+            // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); not SAC (with 3 x 128,
+            // seed 0 stalled at 0.09 by epoch 125); Slide is not measured. 3 x 128 networks on top: DDPG at 117, 133, 124 at 2.1x less time an
             // epoch side by side; TD3 at 127, 185, 160 at 2.4x less: sooner on the clock.
             if task == Task::Push && algo != Algo::Sac {
                 replay.n_step = 3;
