@@ -211,7 +211,18 @@ fn a_node_killed_while_writing_its_files_is_cleaned_up() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let _cleaner = Ipc::open("test-cleaner-half-written", cfg(run)).unwrap();
+    // The other tests of this binary open and drop nodes at the same time, and each of those
+    // cleans dead nodes too; iceoryx2 skips a dead node while another thread of the process is
+    // cleaning one (its `IN_CLEANUP_SECTION`), so one open may return with the directory half
+    // removed by a neighbour. The condition is that some cleanup removes it: each try opens a
+    // cleaner of its own, and without the fix none ever does.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while dir.exists() && std::time::Instant::now() < deadline {
+        let _cleaner = Ipc::open("test-cleaner-half-written", cfg(run)).unwrap();
+        if dir.exists() {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
     let left: Vec<_> = std::fs::read_dir(&dir)
         .map(|d| d.flatten().map(|e| e.file_name()).collect())
         .unwrap_or_default();
