@@ -89,8 +89,10 @@ fn two_actors_learner_and_evaluator_solve_reach() {
         ],
         dir.join("train.log"),
     );
+    // Generous: alone on 2 cores of a Skylake-SP the three epochs took 72 s; beside two other
+    // training runs they took 77 and 89 s each, and a 240-s deadline ended the run in epoch 3.
     let status = train
-        .wait_for(Duration::from_secs(240))
+        .wait_for(Duration::from_secs(900))
         .expect("train finishes");
     assert!(status.success(), "{}", train.output());
     let m = metrics(&dir);
