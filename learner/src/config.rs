@@ -236,14 +236,18 @@ impl TrainConfig {
             if task.can_hold_object() {
                 grasped_starts = 0.5;
             }
-            // Push with DDPG or TD3 (results/benchmarks/recipes.md). 3-step returns: solved at
+            // Push (results/benchmarks/recipes.md). 3-step returns, DDPG and TD3: solved at
             // epochs 133, 132, 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172,
-            // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); not SAC (with 3 x 128,
-            // seed 0 stalled at 0.09 by epoch 125); Slide is not measured. 3 x 128 networks on top: DDPG at 117, 133, 124 at 2.1x less time an
-            // epoch side by side; TD3 at 127, 185, 160 at 2.4x less: sooner on the clock.
-            if task == Task::Push && algo != Algo::Sac {
-                replay.n_step = 3;
+            // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); not SAC (with
+            // 3 x 128, seed 0 stalled at 0.09 by epoch 125); Slide is not measured. 3 x 128
+            // networks, at 2.1-2.4x less time an epoch side by side: DDPG (3-step) at 117, 133,
+            // 124; TD3 (3-step) at 127, 185, 160; SAC (1-step) at 162, 112, 164 against
+            // 3 x 256's 117, 105-115, not in 105: sooner on the clock for all three.
+            if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
+                if algo != Algo::Sac {
+                    replay.n_step = 3;
+                }
             }
         }
         agent.input_dim = task.obs_dim() + fetch_env::GOAL_DIM;
@@ -621,7 +625,8 @@ mod tests {
         let hidden = |p, t, a| TrainConfig::preset(p, t, a).agent.hidden;
         assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Ddpg), [128; 3]);
         assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Td3), [128; 3]);
-        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Sac), [256; 3]);
+        assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Sac), [128; 3]);
+        assert_eq!(hidden(Preset::Fast, Task::Slide, Algo::Sac), [256; 3]);
         assert_eq!(
             hidden(Preset::Fast, Task::PickAndPlace, Algo::Ddpg),
             [256; 3]
