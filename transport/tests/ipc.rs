@@ -214,7 +214,8 @@ fn a_node_killed_while_writing_its_files_is_cleaned_up() {
     // The other tests of this binary open and drop nodes at the same time, and each of those
     // cleans dead nodes too; iceoryx2 skips a dead node while another thread of the process is
     // cleaning one (its `IN_CLEANUP_SECTION`), so one open may return with the directory half
-    // removed by a neighbour. The condition is that some cleanup removes it: each try opens a
+    // removed by a neighbour, or left by a neighbour that listed it before the half-written tag
+    // was completed and gave up. The condition is that some cleanup removes it: each try opens a
     // cleaner of its own, and without the fix none ever does.
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
     while dir.exists() && std::time::Instant::now() < deadline {
