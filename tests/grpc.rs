@@ -62,6 +62,11 @@ fn status_checkpoint_and_stop_from_another_process() {
         dir.join("actor.log"),
     );
     wait_for_addr(&dir);
+    // The address is written only once the learner has filled its status: the first call
+    // already names the run (a reader such as `bench ingest` takes the run id from it).
+    let first = json_status(&dir, None);
+    assert_eq!(first["state"], "training", "{first}");
+    assert_eq!(first["run_id"].as_str().map(str::len), Some(16), "{first}");
     let deadline = Instant::now() + Duration::from_secs(90);
     let s = loop {
         let s = json_status(&dir, None);
@@ -451,4 +456,21 @@ fn bench_ingest_reports_its_figures() {
         "{v}"
     );
     assert!(v["stall_ratio"].as_f64().is_some(), "{v}");
+}
+
+/// A server asked before its learner has filled the status (a caller on a known port can be
+/// that early) answers in this protocol and says it is starting.
+#[test]
+fn a_server_answers_in_its_protocol_before_the_first_status() {
+    let remote = grpc::RemoteOptions {
+        queue: 1,
+        max_record: 1024,
+    };
+    let bind = "127.0.0.1:0".parse().expect("address");
+    let (server, _control) = grpc::StatusServer::start(bind, None, remote, None).expect("server");
+    let addr = server.local_addr().to_string();
+    let mut client = grpc::Client::connect(&addr, None).expect("connect");
+    let s = client.status().expect("a status in protocol 1");
+    assert_eq!(s.state, grpc::pb::RunState::Starting as i32, "{s:?}");
+    assert!(s.run_id.is_empty(), "{s:?}");
 }

@@ -105,7 +105,13 @@ impl StatusServer {
         }
         let (ctl_tx, ctl_rx) = mpsc::channel();
         let shared = Arc::new(Shared {
-            status: Mutex::new(pb::Status::default()),
+            // Until the learner fills it: a caller on a known port gets the protocol and
+            // "starting", not an all-default record that reads as another protocol.
+            status: Mutex::new(pb::Status {
+                protocol_version: pb::ProtocolVersion::ProtocolVersion1 as i32,
+                state: pb::RunState::Starting as i32,
+                ..Default::default()
+            }),
             run_config: Mutex::new(None),
             control: Mutex::new(ctl_tx),
             unauthenticated: AtomicU64::new(0),

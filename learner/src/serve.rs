@@ -274,7 +274,7 @@ pub fn serve(
     Ok(report)
 }
 
-/// Starts the gRPC server when configured; writes the bound address to `run_dir/grpc.addr`.
+/// Starts the gRPC server when configured (`write_grpc_addr` publishes its address).
 pub(crate) fn start_grpc(
     cfg: &TrainConfig,
     opts: &ServeOptions,
@@ -317,12 +317,24 @@ pub(crate) fn start_grpc(
         other => other,
     };
     let (server, control) = started.map_err(|e| Error::Config(e.to_string()))?;
-    let addr = server.local_addr();
+    Ok(Some((server, control)))
+}
+
+/// Writes the bound address to `run_dir/grpc.addr`: only once the first status is filled, since
+/// whoever reads the file may ask for the status (and the run id in it) at once.
+pub(crate) fn write_grpc_addr(
+    run_dir: &std::path::Path,
+    addr: std::net::SocketAddr,
+) -> Result<(), Error> {
+    // Written aside and renamed, so a reader never sees the file empty.
     let path = run_dir.join("grpc.addr");
-    std::fs::write(&path, format!("{addr}\n")).map_err(|error| Error::Io {
+    let part = run_dir.join("grpc.addr.part");
+    let io = |error| Error::Io {
         path: path.display().to_string(),
         error,
-    })?;
+    };
+    std::fs::write(&part, format!("{addr}\n")).map_err(io)?;
+    std::fs::rename(&part, &path).map_err(io)?;
     eprintln!("learner: gRPC status on {addr}");
-    Ok(Some((server, control)))
+    Ok(())
 }

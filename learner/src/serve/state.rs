@@ -12,7 +12,9 @@ use super::actors::{count_stored, list_actor_episodes, track_actor, ActorSeen};
 use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
 use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
 use super::versions::VersionLease;
-use super::{save_checkpoint, start_grpc, weights_record, ServeOptions, ServeReport};
+use super::{
+    save_checkpoint, start_grpc, weights_record, write_grpc_addr, ServeOptions, ServeReport,
+};
 use crate::core::{EpochLosses, LearnerCore};
 use crate::{checkpoint, Error, TrainConfig};
 
@@ -61,8 +63,8 @@ impl<'o> LearnerState<'o> {
     pub fn open(core: LearnerCore, opts: &'o ServeOptions) -> Result<Self, Error> {
         let ipc = Ipc::open("learner", opts.ipc).map_err(transport_err)?;
         let inbox = transport::ipc::Inbox::new(ipc.episode_receiver().map_err(transport_err)?);
-        // The shared-memory ports before the gRPC server: once its address is written, a
-        // status call may come, and it gets the status filled below.
+        // The shared-memory ports before the gRPC server, and its address written only after
+        // the first status is filled (below): whoever reads it may ask for the run id at once.
         let weights_tx = ipc.weights_publisher().map_err(transport_err)?;
         let epoch_tx = ipc.epoch_weights_publisher().map_err(transport_err)?;
         let evals_rx = ipc.eval_receiver().map_err(transport_err)?;
@@ -117,6 +119,9 @@ impl<'o> LearnerState<'o> {
             spool: transport::EpochSpool::new(&opts.run_dir),
         };
         state.tell_status(RunState::Training);
+        if let Some((server, _)) = &state.grpc {
+            write_grpc_addr(&opts.run_dir, server.local_addr())?;
+        }
         Ok(state)
     }
 
