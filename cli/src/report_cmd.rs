@@ -130,8 +130,9 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
 }
 
 /// What a group's runs were trained with: the preset, the share of grasped starts (a change to
-/// the task's start states), the return horizon (`replay.n_step`, a change to the targets) and
-/// the networks' hidden widths, so runs that differ in any never share a row or a curve.
+/// the task's start states), the return horizon (`replay.n_step`, a change to the targets), the
+/// networks' hidden widths and the updates' count and batch, so runs that differ in any never
+/// share a row or a curve.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Setup {
     pub preset: Preset,
@@ -141,21 +142,28 @@ pub struct Setup {
     /// The hidden widths where they are not those the preset's agent starts from on every task
     /// (`TrainConfig::preset_agent`: 3 × 256, the paper's SAC 2 × 256).
     hidden: Option<Vec<usize>>,
+    /// Updates per episode and the batch of each, where they are not the preset's.
+    updates_per_episode: Option<usize>,
+    batch_size: Option<usize>,
 }
 
 impl Setup {
     pub fn of(cfg: &TrainConfig) -> Self {
         let own = TrainConfig::preset_agent(cfg.preset, cfg.agent.algo).hidden;
+        let preset = TrainConfig::preset(cfg.preset, cfg.task, cfg.agent.algo);
+        let unless = |v: usize, own: usize| (v != own).then_some(v);
         Setup {
             preset: cfg.preset,
             grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
             n_step: cfg.replay.n_step,
             hidden: (cfg.agent.hidden != own).then(|| cfg.agent.hidden.clone()),
+            updates_per_episode: unless(cfg.updates_per_episode, preset.updates_per_episode),
+            batch_size: unless(cfg.agent.batch_size, preset.agent.batch_size),
         }
     }
 
     /// The name in figure files: `fast`, `fast-grasped500`, `fast-grasped500-n3`,
-    /// `fast-n3-h128-128-128`.
+    /// `fast-n3-h128-128-128`, `fast-u10-b256`.
     pub fn slug(&self) -> String {
         let mut s = self.preset.to_string();
         if self.grasped_permille > 0 {
@@ -166,6 +174,12 @@ impl Setup {
         }
         if let Some(h) = &self.hidden {
             s += &format!("-h{}", join(h, "-"));
+        }
+        if let Some(u) = self.updates_per_episode {
+            s += &format!("-u{u}");
+        }
+        if let Some(b) = self.batch_size {
+            s += &format!("-b{b}");
         }
         s
     }
@@ -190,6 +204,12 @@ impl Setup {
         }
         if let Some(h) = &self.hidden {
             s += &format!(", {} networks", widths(h));
+        }
+        if let Some(u) = self.updates_per_episode {
+            s += &format!(", {u} updates per episode");
+        }
+        if let Some(b) = self.batch_size {
+            s += &format!(", batches of {b}");
         }
         s
     }
@@ -887,6 +907,34 @@ mod tests {
                 row(
                     "fast preset, 3-step returns, 400-300 networks",
                     "fast-n3-h400-300"
+                ),
+            ]
+        );
+    }
+
+    #[test]
+    fn runs_with_other_update_counts_or_batches_are_a_group_of_their_own() {
+        let default = run_with(&[0.5; 4], 9.0);
+        let mut more = run_with(&[0.9; 4], 9.0);
+        more.cfg.updates_per_episode = 10;
+        let mut both = run_with(&[0.9; 4], 9.0);
+        both.cfg.updates_per_episode = 10;
+        both.cfg.agent.batch_size = 256;
+        let runs = [default, more, both];
+        let g = group(&runs);
+        let names: Vec<(String, String, usize)> = g
+            .iter()
+            .map(|((s, _, _), rs)| (s.title(), s.slug(), rs.len()))
+            .collect();
+        let row = |a: &str, b: &str| (a.to_string(), b.to_string(), 1);
+        assert_eq!(
+            names,
+            [
+                row("fast preset", "fast"),
+                row("fast preset, 10 updates per episode", "fast-u10"),
+                row(
+                    "fast preset, 10 updates per episode, batches of 256",
+                    "fast-u10-b256"
                 ),
             ]
         );
