@@ -884,6 +884,19 @@ mod tests {
         assert_eq!(table, ["fast", "fast, grasped starts 0.5"]);
     }
 
+    /// Each group's caption and file name, with how many runs it holds.
+    fn titles_and_slugs(runs: &[Run]) -> Vec<(String, String, usize)> {
+        group(runs)
+            .iter()
+            .map(|((s, _, _), rs)| (s.title(), s.slug(), rs.len()))
+            .collect()
+    }
+
+    /// A group of one run.
+    fn row(title: &str, slug: &str) -> (String, String, usize) {
+        (title.to_string(), slug.to_string(), 1)
+    }
+
     #[test]
     fn runs_with_other_networks_are_a_group_of_their_own() {
         let default = run_with(&[0.5; 4], 9.0);
@@ -893,14 +906,8 @@ mod tests {
         tapered.cfg.agent.hidden = vec![400, 300];
         tapered.cfg.replay.n_step = 3;
         let runs = [default, narrow, tapered];
-        let g = group(&runs);
-        let names: Vec<(String, String, usize)> = g
-            .iter()
-            .map(|((s, _, _), rs)| (s.title(), s.slug(), rs.len()))
-            .collect();
-        let row = |a: &str, b: &str| (a.to_string(), b.to_string(), 1);
         assert_eq!(
-            names,
+            titles_and_slugs(&runs),
             [
                 row("fast preset", "fast"),
                 row("fast preset, 3 × 128 networks", "fast-h128-128-128"),
@@ -921,14 +928,8 @@ mod tests {
         both.cfg.updates_per_episode = 10;
         both.cfg.agent.batch_size = 256;
         let runs = [default, more, both];
-        let g = group(&runs);
-        let names: Vec<(String, String, usize)> = g
-            .iter()
-            .map(|((s, _, _), rs)| (s.title(), s.slug(), rs.len()))
-            .collect();
-        let row = |a: &str, b: &str| (a.to_string(), b.to_string(), 1);
         assert_eq!(
-            names,
+            titles_and_slugs(&runs),
             [
                 row("fast preset", "fast"),
                 row("fast preset, 10 updates per episode", "fast-u10"),
