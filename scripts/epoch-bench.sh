@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Epoch wall time on Push with the paper preset (50 episodes + 2,000 updates of batch 256 + 10 test
-# episodes) for every algorithm, f32 and bf16 (AMX) products, one process (1 and 2 threads) and
+# episodes) for every algorithm, f32 and bf16 (AMX or AVX512-BF16) products, one process (1 and 2 threads) and
 # learner + 1 actor + evaluator over iceoryx2. Each case trains 2 epochs; the second epoch's time is
 # reported (the first includes start-up). Cases run one after another in one invocation, so the
 # ratios are side by side. A benchmark, not a test: ~5 minutes on 2 cores.

@@ -23,7 +23,7 @@ for preset in paper fast; do
       || { echo "failed: $preset, $threads thread(s)"; tail -5 "$run.log"; exit 1; }
     matmul=$(grep -m1 '^matmul' "$run/config.toml" | cut -d'"' -f2)
     echo
-    echo "== $preset preset, learner on $threads thread(s), agent.matmul = $matmul (bf16 runs as f32 without AMX) =="
+    echo "== $preset preset, learner on $threads thread(s), agent.matmul = $matmul (bf16 runs as f32 without AMX or AVX512-BF16) =="
     "$bin" profile "$run"
   done
 done

@@ -1,6 +1,7 @@
-//! Updates with AMX bf16 products track the f32 updates from the same weights and batches: the
-//! losses agree to bf16 precision and the networks stay close over many updates (the products
-//! are rounded, the weights and Adam are not). Where the CPU has no AMX the two must be identical.
+//! Updates with bf16 products (AMX or AVX512-BF16) track the f32 updates from the same weights
+//! and batches: the losses agree to bf16 precision and the networks stay close over many updates
+//! (the products are rounded, the weights and Adam are not). Where the CPU has neither the two
+//! must be identical.
 
 use agents::{Agent, AgentConfig, Algo, Batch};
 use mlp::Matmul;

@@ -328,7 +328,7 @@ fn learner(
             a
         })
         .transpose()?;
-    // The same update with AMX bf16 products, where this CPU has them, timed alongside.
+    // The same update with bf16 products (AMX or AVX512-BF16), where this CPU has them, alongside.
     let mut agent_bf16 = (Matmul::Bf16.effective() == Matmul::Bf16)
         .then(|| {
             Agent::new(
@@ -424,12 +424,13 @@ fn learner(
                 100.0 * gflops / p
             );
         }
-        match bf16_ms {
-            Some(b) => println!(
-                "  fetchrl bf16 (AMX) {b:>7.2} ms  ({:.2}× f32; bf16 products, f32 sums and weights)",
+        match (bf16_ms, mlp::bf16_kernel()) {
+            (Some(b), Some(kernel)) => println!(
+                "  fetchrl bf16       {b:>7.2} ms  ({:.2}× f32; bf16 products on {kernel}, f32 sums \
+                 and weights)",
                 ms / b
             ),
-            None => println!("  fetchrl bf16 (AMX)       -  (no AMX-BF16 on this CPU)"),
+            _ => println!("  fetchrl bf16             -  (neither AMX nor AVX512-BF16 on this CPU)"),
         }
         if let (Some(e), Some(f)) = (torch_eager, torch_fused) {
             println!("  PyTorch eager      {e:>7.2} ms  (fetchrl {:.2}×)", e / ms);

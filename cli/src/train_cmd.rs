@@ -130,14 +130,14 @@ pub fn train(args: TrainArgs) -> Result<()> {
     summarise(&run, started.elapsed(), args.json)
 }
 
-/// What the learner's matrix products run as here, in words: `bf16` asks for AMX, which a CPU
-/// without it replaces with f32.
+/// What the learner's matrix products run as here, in words: `bf16` asks for AMX or
+/// AVX512-BF16, which a CPU with neither replaces with f32.
 pub fn products(asked: mlp::Matmul) -> String {
     let kernel = mlp::f32_kernel();
-    match (asked, asked.effective()) {
-        (mlp::Matmul::Bf16, mlp::Matmul::Bf16) => "bf16 products on AMX".to_string(),
-        (mlp::Matmul::Bf16, _) => {
-            format!("f32 products on {kernel}: bf16 asked, but this CPU has no AMX")
+    match (asked, mlp::bf16_kernel()) {
+        (mlp::Matmul::Bf16, Some(bf16)) => format!("bf16 products on {bf16}"),
+        (mlp::Matmul::Bf16, None) => {
+            format!("f32 products on {kernel}: bf16 asked, but this CPU has neither AMX nor AVX512-BF16")
         }
         _ => format!("f32 products on {kernel}"),
     }

@@ -17,7 +17,7 @@ pub enum Preset {
     Baselines,
     /// `baselines` at the data-to-update ratio of baselines' multi-worker runs (batch 1024, 5
     /// updates per episode instead of one worker's 40 × 256, which stalls on Push) with bf16
-    /// products on AMX: the quickest way we know to solve Push on a small machine.
+    /// products (AMX or AVX512-BF16): the quickest way we know to solve Push on a small machine.
     Fast,
 }
 

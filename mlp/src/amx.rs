@@ -11,13 +11,13 @@
 use std::sync::OnceLock;
 
 /// Rows of an A tile, rows (k-pairs) and columns of a B tile, columns of a C tile.
-const TILE_M: usize = 16;
-const TILE_N: usize = 16;
+pub(crate) const TILE_M: usize = 16;
+pub(crate) const TILE_N: usize = 16;
 /// bf16 values along k in one A tile row (64 bytes).
-const TILE_K: usize = 32;
+pub(crate) const TILE_K: usize = 32;
 /// Bytes per tile row; every tile is 16 rows of 64 bytes.
 const ROW_BYTES: usize = 64;
-const TILE_ELEMS: usize = TILE_M * TILE_K;
+pub(crate) const TILE_ELEMS: usize = TILE_M * TILE_K;
 
 /// Whether this CPU and kernel let us run AMX-BF16: CPUID says so and Linux granted the process
 /// the tile-data state (`arch_prctl(ARCH_REQ_XCOMP_PERM)`). Asked once per process.
@@ -92,8 +92,8 @@ pub fn from_bf16(x: u16) -> f32 {
 /// Packing buffers for A and B, grown on first use to the largest GEMM seen.
 #[derive(Debug, Clone, Default)]
 pub struct Packs {
-    a: Vec<u16>,
-    b: Vec<u16>,
+    pub(crate) a: Vec<u16>,
+    pub(crate) b: Vec<u16>,
 }
 
 /// C = alpha·A·B + beta·C with A and B rounded to bf16 (f32 accumulation), same strided-matrix
@@ -273,9 +273,10 @@ impl TileConfig {
 /// when they are contiguous.
 ///
 /// # Safety
-/// `a` with strides `rsa`, `csa` must describe an m×k matrix in a live allocation.
+/// `a` with strides `rsa`, `csa` must describe an m×k matrix in a live allocation; the CPU must
+/// have AVX512-BF16 and AVX512-BW (every AMX-BF16 CPU has, see `detect`).
 #[allow(clippy::too_many_arguments)]
-unsafe fn pack_a(
+pub(crate) unsafe fn pack_a(
     buf: &mut Vec<u16>,
     m: usize,
     k: usize,
@@ -296,8 +297,8 @@ unsafe fn pack_a(
         if rows < TILE_M || cols < TILE_K {
             tile.fill(0);
         }
-        // SAFETY (all branches): rows i0..i0+rows < m and columns k0..k0+cols ≤ k of A; AVX512-BF16
-        // is there whenever AMX is (checked in `detect`).
+        // SAFETY (all branches): rows i0..i0+rows < m and columns k0..k0+cols ≤ k of A; the
+        // caller vouches for AVX512-BF16.
         if csa == 1 {
             unsafe {
                 simd::a_rows(
@@ -332,9 +333,10 @@ unsafe fn pack_a(
 /// B (k×n) → `[nb][kb][16 k-pairs][16 n][2]` bf16 (the pair layout `tdpbf16ps` reads), zero-padded.
 ///
 /// # Safety
-/// `b` with strides `rsb`, `csb` must describe a k×n matrix in a live allocation.
+/// `b` with strides `rsb`, `csb` must describe a k×n matrix in a live allocation; the CPU must
+/// have AVX512-BF16 and AVX512-BW.
 #[allow(clippy::too_many_arguments)]
-unsafe fn pack_b(
+pub(crate) unsafe fn pack_b(
     buf: &mut Vec<u16>,
     k: usize,
     n: usize,
@@ -575,7 +577,7 @@ mod simd {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
@@ -626,6 +628,31 @@ mod tests {
             eprintln!("no AMX-BF16 on this machine: nothing to compare (the f32 path is used)");
             return;
         }
+        matches_the_bf16_reference(gemm_bf16);
+    }
+
+    /// A bf16 GEMM with [`gemm_bf16`]'s signature and contract.
+    pub(crate) type Bf16Gemm = unsafe fn(
+        &mut Packs,
+        usize,
+        usize,
+        usize,
+        f32,
+        *const f32,
+        isize,
+        isize,
+        *const f32,
+        isize,
+        isize,
+        f32,
+        *mut f32,
+        isize,
+        isize,
+    );
+
+    /// Asserts that `gemm` gives [`reference`] up to the order of f32 sums, for shapes with edges
+    /// in every dimension and every layout of A, B and C. `gemm` must be runnable here.
+    pub(crate) fn matches_the_bf16_reference(gemm: Bf16Gemm) {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
         let mut packs = Packs::default();
         // Shapes with edges in every dimension, and the learner's real ones.
@@ -635,54 +662,76 @@ mod tests {
             (256, 31, 256),
             (64, 256, 1024),
             (17, 33, 49),
+            (1024, 128, 128),
         ] {
             // Row-major, column-major, and every other element of a twice-as-wide buffer
-            // (no unit stride: the scalar packing path).
+            // (no unit stride: the scalar packing path); C row- or column-major.
             for a_layout in 0..3 {
                 for b_layout in 0..3 {
-                    let (a_t, b_t) = (a_layout, b_layout);
-                    let a: Vec<f32> = (0..2 * m * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                    let b: Vec<f32> = (0..2 * k * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                    let c0: Vec<f32> = (0..m * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                    let sa = [(k, 1), (1, m), (2 * k, 2)][a_layout];
-                    let sb = [(n, 1), (1, k), (2 * n, 2)][b_layout];
-                    for (alpha, beta) in [(1.0, 0.0), (1.0, 1.0), (0.5, 1.0)] {
-                        let mut c = if beta == 0.0 {
-                            vec![f32::NAN; m * n]
-                        } else {
-                            c0.clone()
+                    for c_layout in 0..2 {
+                        let (a_t, b_t) = (a_layout, b_layout);
+                        let a: Vec<f32> =
+                            (0..2 * m * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                        let b: Vec<f32> =
+                            (0..2 * k * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                        let c0: Vec<f32> = (0..m * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                        let sa = [(k, 1), (1, m), (2 * k, 2)][a_layout];
+                        let sb = [(n, 1), (1, k), (2 * n, 2)][b_layout];
+                        let sc = [(n, 1), (1, m)][c_layout];
+                        // C as the reference holds it (row-major) → in layout `sc`, and back.
+                        let to_layout = |rm: &[f32]| {
+                            let mut v = vec![0.0; m * n];
+                            for i in 0..m {
+                                for j in 0..n {
+                                    v[i * sc.0 + j * sc.1] = rm[i * n + j];
+                                }
+                            }
+                            v
                         };
-                        // SAFETY: AMX available (checked); shapes match the buffers.
-                        unsafe {
-                            gemm_bf16(
-                                &mut packs,
-                                m,
-                                k,
-                                n,
-                                alpha,
-                                a.as_ptr(),
-                                sa.0 as isize,
-                                sa.1 as isize,
-                                b.as_ptr(),
-                                sb.0 as isize,
-                                sb.1 as isize,
-                                beta,
-                                c.as_mut_ptr(),
-                                n as isize,
-                                1,
+                        for (alpha, beta) in [(1.0, 0.0), (1.0, 1.0), (0.5, 1.0)] {
+                            let mut c = if beta == 0.0 {
+                                vec![f32::NAN; m * n]
+                            } else {
+                                to_layout(&c0)
+                            };
+                            // SAFETY: the caller vouches that `gemm` runs here; shapes match
+                            // the buffers.
+                            unsafe {
+                                gemm(
+                                    &mut packs,
+                                    m,
+                                    k,
+                                    n,
+                                    alpha,
+                                    a.as_ptr(),
+                                    sa.0 as isize,
+                                    sa.1 as isize,
+                                    b.as_ptr(),
+                                    sb.0 as isize,
+                                    sb.1 as isize,
+                                    beta,
+                                    c.as_mut_ptr(),
+                                    sc.0 as isize,
+                                    sc.1 as isize,
+                                );
+                            }
+                            let want =
+                                to_layout(&reference(m, k, n, &a, sa, &b, sb, alpha, beta, &c0));
+                            let worst = c
+                                .iter()
+                                .zip(&want)
+                                // A NaN (C left unwritten, or beta = 0 read it) counts as ∞:
+                                // f32::max would drop it.
+                                .map(|(x, y)| (x - y).abs())
+                                .map(|d| if d.is_nan() { f32::INFINITY } else { d })
+                                .fold(0.0f32, f32::max);
+                            // Only the f32 summation order differs from the reference.
+                            assert!(
+                                worst < 1e-4 * (k as f32).sqrt(),
+                                "{m}×{k}×{n} layouts {a_t}/{b_t}/{c_layout} alpha={alpha} \
+                                 beta={beta}: {worst}"
                             );
                         }
-                        let want = reference(m, k, n, &a, sa, &b, sb, alpha, beta, &c0);
-                        let worst = c
-                            .iter()
-                            .zip(&want)
-                            .map(|(x, y)| (x - y).abs())
-                            .fold(0.0f32, f32::max);
-                        // Only the f32 summation order differs from the reference.
-                        assert!(
-                            worst < 1e-4 * (k as f32).sqrt(),
-                            "{m}×{k}×{n} layouts {a_t}/{b_t} alpha={alpha} beta={beta}: {worst}"
-                        );
                     }
                 }
             }

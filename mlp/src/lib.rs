@@ -1,7 +1,7 @@
 //! A small MLP training engine for the learner and actors: dense layers on our AVX-512 or AVX2 f32
-//! kernels (matrixmultiply where the CPU has neither), AMX bf16 where asked and available,
-//! manual backprop, Adam, Polyak averaging, batch-split threads, and safetensors I/O with PyTorch
-//! names. Generic over f32 (training) and f64 (reference checks).
+//! kernels (matrixmultiply where the CPU has neither), bf16 on AMX or AVX512-BF16 where asked and
+//! available, manual backprop, Adam, Polyak averaging, batch-split threads, and safetensors I/O
+//! with PyTorch names. Generic over f32 (training) and f64 (reference checks).
 //!
 //! Why our own: at batch 256 and width 256 per-op overhead dominates in general frameworks; a plain
 //! GEMM-based MLP matches PyTorch on one thread and has an allocation-free batch-1 path for actors.
@@ -10,6 +10,7 @@ mod activation;
 pub mod amx;
 pub mod avx2;
 pub mod avx512;
+pub mod avx512bf16;
 mod blocked;
 pub mod gaussian;
 pub mod io;
@@ -21,7 +22,7 @@ mod scalar;
 
 pub use activation::Activation;
 pub use blocked::F32Gemm;
-pub use matmul::{f32_kernel, set_own_f32_kernel, Matmul};
+pub use matmul::{bf16_kernel, f32_kernel, set_own_f32_kernel, Matmul};
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};
 pub use parallel::Threads;

@@ -1,6 +1,6 @@
 //! Which GEMM a workspace runs: f32 (our AVX-512 or AVX2 kernel, whichever the CPU has, else
-//! matrixmultiply) or AMX bf16 (inputs rounded to bf16, f32 sums; several times faster on CPUs
-//! that have it).
+//! matrixmultiply) or bf16 (inputs rounded to bf16, f32 sums: on AMX several times faster, on
+//! AVX512-BF16 up to twice).
 
 use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::{Deserialize, Serialize};
 
 use crate::Scalar;
-use crate::{amx, avx2, avx512};
+use crate::{amx, avx2, avx512, avx512bf16};
 
 /// The arithmetic of a net's matrix products.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -19,19 +19,48 @@ pub enum Matmul {
     /// gradient checks verify.
     #[default]
     F32,
-    /// bf16 products, f32 sums, on Intel AMX; f32 where the CPU has no AMX (see
-    /// [`Matmul::effective`]) and for products too small to pay for packing.
+    /// bf16 products, f32 sums, on Intel AMX or else AVX512-BF16 (Zen 4 and 5, Cooper Lake);
+    /// f32 where the CPU has neither (see [`Matmul::effective`]) and for products too small to
+    /// pay for packing.
     Bf16,
 }
 
 impl Matmul {
-    /// What actually runs on this machine: `Bf16` only where AMX-BF16 is usable.
+    /// What actually runs on this machine: `Bf16` only where AMX-BF16 or AVX512-BF16 is usable.
     pub fn effective(self) -> Matmul {
         match self {
-            Matmul::Bf16 if amx::available() => Matmul::Bf16,
+            Matmul::Bf16 if Bf16Kernel::now().is_some() => Matmul::Bf16,
             _ => Matmul::F32,
         }
     }
+}
+
+/// The kernel that runs bf16 products: AMX's tiles where the CPU has them, else AVX512-BF16's
+/// dot products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Bf16Kernel {
+    Amx,
+    Avx512Bf16,
+}
+
+impl Bf16Kernel {
+    fn now() -> Option<Bf16Kernel> {
+        if amx::available() {
+            Some(Bf16Kernel::Amx)
+        } else if avx512bf16::available() {
+            Some(Bf16Kernel::Avx512Bf16)
+        } else {
+            None
+        }
+    }
+}
+
+/// Which kernel bf16 products run on here, if any.
+pub fn bf16_kernel() -> Option<&'static str> {
+    Bf16Kernel::now().map(|k| match k {
+        Bf16Kernel::Amx => "AMX",
+        Bf16Kernel::Avx512Bf16 => "AVX512-BF16",
+    })
 }
 
 /// Whether workspaces made from now on may run f32 products on our own kernels (the default); off,
@@ -74,10 +103,32 @@ pub fn f32_kernel() -> &'static str {
     }
 }
 
+/// A bf16 GEMM: [`amx::gemm_bf16`]'s signature, shared by both kernels.
+#[cfg(target_arch = "x86_64")]
+type Bf16Gemm = unsafe fn(
+    &mut amx::Packs,
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
 /// A GEMM dispatcher with its packing buffers (one per workspace, so shards never share them).
 #[derive(Debug, Clone)]
 pub(crate) struct Gemm {
     kind: Matmul,
+    /// `Some` exactly when `kind` is `Bf16`.
+    bf16_kernel: Option<Bf16Kernel>,
     f32_kernel: F32Kernel,
     packs: amx::Packs,
     f32_packs: crate::blocked::Packs,
@@ -91,8 +142,10 @@ impl Default for Gemm {
 
 impl Gemm {
     pub(crate) fn new(kind: Matmul) -> Self {
+        let kind = kind.effective();
         Gemm {
-            kind: kind.effective(),
+            kind,
+            bf16_kernel: (kind == Matmul::Bf16).then(Bf16Kernel::now).flatten(),
             f32_kernel: F32Kernel::now(),
             packs: amx::Packs::default(),
             f32_packs: crate::blocked::Packs::default(),
@@ -127,32 +180,39 @@ impl Gemm {
         csc: isize,
     ) {
         #[cfg(target_arch = "x86_64")]
-        if self.kind == Matmul::Bf16
-            && TypeId::of::<T>() == TypeId::of::<f32>()
-            && amx::worth_it(m, k, n)
-        {
-            // SAFETY: T is f32 (checked above), so the casts are identities; `kind` is Bf16 only
-            // when AMX is available; the rest is the caller's contract.
-            unsafe {
-                amx::gemm_bf16(
-                    &mut self.packs,
-                    m,
-                    k,
-                    n,
-                    alpha.to_f64() as f32,
-                    a.cast(),
-                    rsa,
-                    csa,
-                    b.cast(),
-                    rsb,
-                    csb,
-                    beta.to_f64() as f32,
-                    c.cast(),
-                    rsc,
-                    csc,
-                )
+        if TypeId::of::<T>() == TypeId::of::<f32>() {
+            let bf16 = match self.bf16_kernel {
+                Some(Bf16Kernel::Amx) if amx::worth_it(m, k, n) => Some(amx::gemm_bf16 as Bf16Gemm),
+                Some(Bf16Kernel::Avx512Bf16) if avx512bf16::worth_it(m, k, n) => {
+                    Some(avx512bf16::gemm_bf16 as Bf16Gemm)
+                }
+                _ => None,
             };
-            return;
+            if let Some(gemm) = bf16 {
+                // SAFETY: T is f32 (checked above), so the casts are identities; `bf16_kernel`
+                // names a kernel only when the CPU has its instructions (and AMX's permission);
+                // the rest is the caller's contract.
+                unsafe {
+                    gemm(
+                        &mut self.packs,
+                        m,
+                        k,
+                        n,
+                        alpha.to_f64() as f32,
+                        a.cast(),
+                        rsa,
+                        csa,
+                        b.cast(),
+                        rsb,
+                        csb,
+                        beta.to_f64() as f32,
+                        c.cast(),
+                        rsc,
+                        csc,
+                    )
+                };
+                return;
+            }
         }
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {

@@ -1,6 +1,6 @@
-//! The AMX bf16 path against an f64 reference of the same net: forward, weight and input
-//! gradients agree to bf16 precision. Where the CPU has no AMX, `Matmul::Bf16` must fall back to
-//! f32 and give the f32 results bit for bit.
+//! The bf16 path (AMX or AVX512-BF16) against an f64 reference of the same net: forward, weight
+//! and input gradients agree to bf16 precision. Where the CPU has neither, `Matmul::Bf16` must
+//! fall back to f32 and give the f32 results bit for bit.
 
 use mlp::{Activation, Matmul, Mlp, MlpSpec, Workspace};
 use rand::{Rng, SeedableRng};
@@ -80,7 +80,7 @@ fn bf16_products_track_the_f64_reference_or_fall_back_to_f32() {
     if ws.matmul() == Matmul::Bf16 {
         // bf16 keeps 8 mantissa bits (rounding ≤ 2⁻⁹ per input); sums that cancel — gradients
         // summed over a batch of mixed signs — magnify that by ~√k, to a few percent: far below
-        // minibatch noise. f32 is ~10⁻⁷: the gap proves the AMX path ran.
+        // minibatch noise. f32 is ~10⁻⁷: the gap proves the bf16 path ran.
         let bounds = [1e-2, 0.1, 0.1];
         let names = ["output", "weight gradients", "input gradients"];
         for ((what, e), bound) in names.iter().zip(errs).zip(bounds) {
