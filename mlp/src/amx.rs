@@ -96,6 +96,26 @@ pub struct Packs {
     pub(crate) b: Vec<u16>,
 }
 
+/// The entry point both bf16 kernels share ([`gemm_bf16`], `avx512bf16::gemm_bf16`): the
+/// contract of `matrixmultiply::sgemm`, plus packing buffers.
+pub(crate) type Bf16Gemm = unsafe fn(
+    &mut Packs,
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
 /// C = alpha·A·B + beta·C with A and B rounded to bf16 (f32 accumulation), same strided-matrix
 /// contract as `matrixmultiply::sgemm`; beta = 0 means C is not read.
 ///
@@ -630,25 +650,6 @@ pub(crate) mod tests {
         }
         matches_the_bf16_reference(gemm_bf16);
     }
-
-    /// A bf16 GEMM with [`gemm_bf16`]'s signature and contract.
-    pub(crate) type Bf16Gemm = unsafe fn(
-        &mut Packs,
-        usize,
-        usize,
-        usize,
-        f32,
-        *const f32,
-        isize,
-        isize,
-        *const f32,
-        isize,
-        isize,
-        f32,
-        *mut f32,
-        isize,
-        isize,
-    );
 
     /// Asserts that `gemm` gives [`reference`] up to the order of f32 sums, for shapes with edges
     /// in every dimension and every layout of A, B and C. `gemm` must be runnable here.

@@ -103,26 +103,6 @@ pub fn f32_kernel() -> &'static str {
     }
 }
 
-/// A bf16 GEMM: [`amx::gemm_bf16`]'s signature, shared by both kernels.
-#[cfg(target_arch = "x86_64")]
-type Bf16Gemm = unsafe fn(
-    &mut amx::Packs,
-    usize,
-    usize,
-    usize,
-    f32,
-    *const f32,
-    isize,
-    isize,
-    *const f32,
-    isize,
-    isize,
-    f32,
-    *mut f32,
-    isize,
-    isize,
-);
-
 /// A GEMM dispatcher with its packing buffers (one per workspace, so shards never share them).
 #[derive(Debug, Clone)]
 pub(crate) struct Gemm {
@@ -182,9 +162,11 @@ impl Gemm {
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
             let bf16 = match self.bf16_kernel {
-                Some(Bf16Kernel::Amx) if amx::worth_it(m, k, n) => Some(amx::gemm_bf16 as Bf16Gemm),
+                Some(Bf16Kernel::Amx) if amx::worth_it(m, k, n) => {
+                    Some(amx::gemm_bf16 as amx::Bf16Gemm)
+                }
                 Some(Bf16Kernel::Avx512Bf16) if avx512bf16::worth_it(m, k, n) => {
-                    Some(avx512bf16::gemm_bf16 as Bf16Gemm)
+                    Some(avx512bf16::gemm_bf16 as amx::Bf16Gemm)
                 }
                 _ => None,
             };
