@@ -15,6 +15,7 @@
 #   FETCHRL_RUNS       host directory (or volume) holding the runs (default deploy/runs)
 #   FETCHRL_GRPC_PUBLISH  host side of the learner's gRPC port (default 127.0.0.1:50051;
 #                      0.0.0.0:50051 to let actors on other hosts in)
+#   FETCHRL_IPC_PREFIX prefix of the stack's iceoryx2 files (default iceoryx2's iox2_)
 #   FETCHRL_SHM        /dev/shm of the stack (default 256m; ~0.6 MB per actor for weights)
 #   FETCHRL_IMAGE      image (default fetchrl:latest)
 # A learner that is restarted continues from its last checkpoint (--continue); a fresh run
@@ -28,6 +29,7 @@ services:
     command: ["learner", "--init", "--continue"]
     environment:
       FETCHRL_RUN_DIR: /var/lib/fetchrl/${FETCHRL_RUN:-run}
+      FETCHRL_IPC_PREFIX: ${FETCHRL_IPC_PREFIX:-}
       FETCHRL_TASK: ${FETCHRL_TASK:-push}
       FETCHRL_ALGO: ${FETCHRL_ALGO:-ddpg}
       FETCHRL_PRESET: ${FETCHRL_PRESET:-fast}
@@ -60,6 +62,7 @@ services:
     command: ["actor"]
     environment:
       FETCHRL_RUN_DIR: /var/lib/fetchrl/${FETCHRL_RUN:-run}
+      FETCHRL_IPC_PREFIX: ${FETCHRL_IPC_PREFIX:-}
       FETCHRL_WAIT_CONFIG_S: "120"
       FETCHRL_ENVS: ${FETCHRL_ENVS:-1}
     ipc: "service:learner"
@@ -76,6 +79,7 @@ services:
     command: ["evaluator"]
     environment:
       FETCHRL_RUN_DIR: /var/lib/fetchrl/${FETCHRL_RUN:-run}
+      FETCHRL_IPC_PREFIX: ${FETCHRL_IPC_PREFIX:-}
       FETCHRL_WAIT_CONFIG_S: "120"
     ipc: "service:learner"
     volumes:

@@ -25,8 +25,6 @@ bin=target/release/fetchrl
 tag=fetchrl:test-$$
 project=fetchrl-test-$$
 work=$(mktemp -d /tmp/fetchrl-deploy-test.XXXXXX)
-marker=$work/started
-touch "$marker"
 fail() { echo "deploy test: FAILED: $*" >&2; "${compose[@]}" -p "$project" -f deploy/compose.yaml logs --tail 30 >&2 || true; exit 1; }
 cleanup() {
   FETCHRL_CONFIG_FILE=${FETCHRL_CONFIG_FILE:-/dev/null} "${compose[@]}" -p "$project" -f deploy/compose.yaml --profile grpc down -v --remove-orphans > /dev/null 2>&1 || true
@@ -41,6 +39,9 @@ od -An -N16 -tx1 /dev/urandom | tr -d ' \n' > "$work/token"
 export FETCHRL_IMAGE=$tag FETCHRL_RUNS=$work/runs FETCHRL_TOKEN_FILE=$work/token
 export FETCHRL_TASK=reach FETCHRL_ALGO=ddpg FETCHRL_PRESET=baselines FETCHRL_EPOCHS=40
 # Short epochs, so restarts and several epochs fit in a minute or two.
+# The stack's own iceoryx2 prefix: the /dev/shm check below then sees only the stack's files, not
+# those of a training run that starts on this host meanwhile.
+export FETCHRL_IPC_PREFIX="fdeploy$$_"
 export FETCHRL_SET="episodes_per_epoch=10 updates_per_episode=10 eval_episodes=5"
 # An ephemeral host port: tests never collide with a real run on 50051.
 export FETCHRL_GRPC_PUBLISH=127.0.0.1:
@@ -106,7 +107,7 @@ mnt=$(docker volume inspect -f '{{.Mountpoint}}' "$volume")
 [ -d "$mnt" ] || [ ! -e "$mnt" ] || fail "cannot inspect the iceoryx2 volume at $mnt"
 left=$(ls -A "$mnt" 2> /dev/null || sudo -n ls -A "$mnt")
 [ -z "$left" ] || fail "iceoryx2 state left after down: $left"
-[ -z "$(find /dev/shm -maxdepth 1 -newer "$marker" -name '*iox2*' 2> /dev/null)" ] || fail "shared memory left in /dev/shm"
+[ -z "$(find /dev/shm -maxdepth 1 -name "${FETCHRL_IPC_PREFIX}*" 2> /dev/null)" ] || fail "shared memory left in /dev/shm"
 echo "deploy test: down leaves no containers, no iceoryx2 state, no shared memory; $(wc -l < "$work/runs/ipc/metrics.jsonl") epochs in metrics.jsonl"
 
 # --- gRPC actors (as on other hosts) -------------------------------------------------------------
