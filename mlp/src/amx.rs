@@ -96,25 +96,8 @@ pub struct Packs {
     pub(crate) b: Vec<u16>,
 }
 
-/// The entry point both bf16 kernels share ([`gemm_bf16`], `avx512bf16::gemm_bf16`): the
-/// contract of `matrixmultiply::sgemm`, plus packing buffers.
-pub(crate) type Bf16Gemm = unsafe fn(
-    &mut Packs,
-    usize,
-    usize,
-    usize,
-    f32,
-    *const f32,
-    isize,
-    isize,
-    *const f32,
-    isize,
-    isize,
-    f32,
-    *mut f32,
-    isize,
-    isize,
-);
+/// The entry point both bf16 kernels share ([`gemm_bf16`], `avx512bf16::gemm_bf16`).
+pub(crate) type Bf16Gemm = crate::blocked::GemmFn<Packs>;
 
 /// C = alpha·A·B + beta·C with A and B rounded to bf16 (f32 accumulation), same strided-matrix
 /// contract as `matrixmultiply::sgemm`; beta = 0 means C is not read.

@@ -12,10 +12,10 @@ pub struct Packs {
     b: Vec<f32>,
 }
 
-/// The entry point our f32 kernels share (`avx2::gemm_f32`, `avx512::gemm_f32`): the contract of
-/// `matrixmultiply::sgemm`, plus packing buffers.
-pub type F32Gemm = unsafe fn(
-    &mut Packs,
+/// The entry point every GEMM kernel shares, with its packing buffers `P`: the contract of
+/// `matrixmultiply::sgemm`, plus those buffers.
+pub type GemmFn<P> = unsafe fn(
+    &mut P,
     usize,
     usize,
     usize,
@@ -31,6 +31,9 @@ pub type F32Gemm = unsafe fn(
     isize,
     isize,
 );
+
+/// The entry point our f32 kernels share (`avx2::gemm_f32`, `avx512::gemm_f32`).
+pub type F32Gemm = GemmFn<Packs>;
 
 /// A register kernel: one `MR × NR` block of C from `KC`-deep panels.
 pub(crate) trait Kernel {
