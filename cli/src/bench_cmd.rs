@@ -319,15 +319,17 @@ fn learner(
     }
     let kernel = mlp::f32_kernel();
     let mut agent = Agent::new(cfg.clone(), 0)?;
-    // Where f32 products run on our own kernel, the same update on matrixmultiply beside it.
-    let mut agent_mm = (kernel != "matrixmultiply")
-        .then(|| {
-            mlp::set_own_f32_kernel(false);
-            let a = Agent::new(cfg.clone(), 0);
-            mlp::set_own_f32_kernel(true);
-            a
-        })
-        .transpose()?;
+    // The other f32 path beside the engine's choice: matrixmultiply where it runs one of our
+    // kernels, ours where it leaves this CPU to matrixmultiply (if the CPU runs one of ours).
+    mlp::set_f32_kernels(if kernel == "matrixmultiply" {
+        mlp::F32Kernels::Own
+    } else {
+        mlp::F32Kernels::Matrixmultiply
+    });
+    let other_kernel = mlp::f32_kernel();
+    let agent_other = (other_kernel != kernel).then(|| Agent::new(cfg.clone(), 0));
+    mlp::set_f32_kernels(mlp::F32Kernels::Auto);
+    let mut agent_other = agent_other.transpose()?;
     // The same update with bf16 products (AMX or AVX512-BF16), where this CPU has them, alongside.
     let mut agent_bf16 = (Matmul::Bf16.effective() == Matmul::Bf16)
         .then(|| {
@@ -343,13 +345,13 @@ fn learner(
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
     let data = RandomBatch::new(&mut rng, batch, cfg.input_dim, cfg.action_dim);
     ours_round(&mut agent, &data, 20.min(updates));
-    if let Some(a) = agent_mm.as_mut() {
+    if let Some(a) = agent_other.as_mut() {
         ours_round(a, &data, 20.min(updates));
     }
     if let Some(a) = agent_bf16.as_mut() {
         ours_round(a, &data, 20.min(updates));
     }
-    let (mut ours, mut mm, mut eager, mut fused, mut bf16, mut torch_bf16) = (
+    let (mut ours, mut other, mut eager, mut fused, mut bf16, mut torch_bf16) = (
         Vec::new(),
         Vec::new(),
         Vec::new(),
@@ -359,8 +361,8 @@ fn learner(
     );
     for _ in 0..rounds {
         ours.push(ours_round(&mut agent, &data, updates));
-        if let Some(a) = agent_mm.as_mut() {
-            mm.push(ours_round(a, &data, updates));
+        if let Some(a) = agent_other.as_mut() {
+            other.push(ours_round(a, &data, updates));
         }
         if let Some(a) = agent_bf16.as_mut() {
             bf16.push(ours_round(a, &data, updates));
@@ -376,7 +378,7 @@ fn learner(
     let ms = median(ours);
     let gflops = agent.update_flops() as f64 / (ms * 1e-3) / 1e9;
     let peak = fma_peak_gflops(threads);
-    let mm_ms = (!mm.is_empty()).then(|| median(mm));
+    let other_ms = (!other.is_empty()).then(|| median(other));
     let torch_eager = (!eager.is_empty()).then(|| median(eager));
     let torch_fused = (!fused.is_empty()).then(|| median(fused));
     let bf16_ms = (!bf16.is_empty()).then(|| median(bf16));
@@ -388,8 +390,9 @@ fn learner(
         "hidden": cfg.hidden,
         "ms_per_update": ms,
         "f32_kernel": kernel,
-        "matrixmultiply_ms_per_update": mm_ms,
-        "speedup_vs_matrixmultiply": mm_ms.map(|t| t / ms),
+        "other_f32_kernel": other_ms.map(|_| other_kernel),
+        "other_f32_ms_per_update": other_ms,
+        "speedup_vs_other_f32": other_ms.map(|t| t / ms),
         "gflops": gflops,
         "mflop_per_update": agent.update_flops() as f64 / 1e6,
         "fma_peak_gflops": peak,
@@ -412,9 +415,10 @@ fn learner(
             "  fetchrl            {ms:>7.2} ms  ({gflops:.0} GFLOP/s of {:.0} MFLOP; f32 products on {kernel})",
             agent.update_flops() as f64 / 1e6
         );
-        if let Some(t) = mm_ms {
+        if let Some(t) = other_ms {
+            let label = format!("on {other_kernel}");
             println!(
-                "  on matrixmultiply  {t:>7.2} ms  (the {kernel} kernel {:.2}×)",
+                "  {label:<18} {t:>7.2} ms  (fetchrl's {kernel} {:.2}×)",
                 t / ms
             );
         }

@@ -22,7 +22,7 @@ mod scalar;
 
 pub use activation::Activation;
 pub use blocked::F32Gemm;
-pub use matmul::{bf16_kernel, f32_kernel, set_own_f32_kernel, Matmul};
+pub use matmul::{bf16_kernel, f32_kernel, set_f32_kernels, F32Kernels, Matmul};
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};
 pub use parallel::Threads;

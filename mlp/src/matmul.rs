@@ -1,9 +1,9 @@
-//! Which GEMM a workspace runs: f32 (our AVX-512 or AVX2 kernel, whichever the CPU has, else
-//! matrixmultiply) or bf16 (inputs rounded to bf16, f32 sums: on AMX several times faster, on
-//! AVX512-BF16 up to twice).
+//! Which GEMM a workspace runs: f32 (our AVX-512 or AVX2 kernel where it beats matrixmultiply on
+//! this kind of CPU, else matrixmultiply) or bf16 (inputs rounded to bf16, f32 sums: on AMX several
+//! times faster, on AVX512-BF16 up to twice).
 
 use std::any::TypeId;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use serde::{Deserialize, Serialize};
 
@@ -14,9 +14,9 @@ use crate::{amx, avx2, avx512, avx512bf16};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Matmul {
-    /// f32 products and sums (our AVX-512 kernel where the CPU has AVX-512F, our AVX2 kernel
-    /// where it has AVX2 + FMA, matrixmultiply elsewhere and for small products): what the
-    /// gradient checks verify.
+    /// f32 products and sums (our AVX-512 kernel on Intel's AVX-512 CPUs, our AVX2 kernel where
+    /// the CPU has AVX2 + FMA and not that, matrixmultiply elsewhere and for small products):
+    /// what the gradient checks verify.
     #[default]
     F32,
     /// bf16 products, f32 sums, on Intel AMX or else AVX512-BF16 (Zen 4 and 5, Cooper Lake);
@@ -63,13 +63,31 @@ pub fn bf16_kernel() -> Option<&'static str> {
     })
 }
 
-/// Whether workspaces made from now on may run f32 products on our own kernels (the default); off,
-/// they use matrixmultiply everywhere. For benchmarks that time both side by side.
-pub fn set_own_f32_kernel(on: bool) {
-    OWN_F32.store(on, Ordering::Relaxed);
+/// Which f32 kernels workspaces made from now on may run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum F32Kernels {
+    /// Ours where they beat matrixmultiply on this kind of CPU (the default; see [`F32Kernel::now`]).
+    Auto,
+    /// Ours wherever the CPU has their instructions: for benchmarks that time both.
+    Own,
+    /// matrixmultiply everywhere: for benchmarks that time both.
+    Matrixmultiply,
 }
 
-static OWN_F32: AtomicBool = AtomicBool::new(true);
+/// Sets which f32 kernels workspaces made from now on run (process-wide).
+pub fn set_f32_kernels(kernels: F32Kernels) {
+    F32_KERNELS.store(kernels as u8, Ordering::Relaxed);
+}
+
+static F32_KERNELS: AtomicU8 = AtomicU8::new(F32Kernels::Auto as u8);
+
+fn f32_kernels() -> F32Kernels {
+    match F32_KERNELS.load(Ordering::Relaxed) {
+        x if x == F32Kernels::Own as u8 => F32Kernels::Own,
+        x if x == F32Kernels::Matrixmultiply as u8 => F32Kernels::Matrixmultiply,
+        _ => F32Kernels::Auto,
+    }
+}
 
 /// The kernel that runs f32 products of worthwhile size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,17 +98,53 @@ enum F32Kernel {
 }
 
 impl F32Kernel {
-    /// The widest of ours this CPU runs, unless [`set_own_f32_kernel`] turned them off.
     fn now() -> F32Kernel {
-        if !OWN_F32.load(Ordering::Relaxed) {
-            F32Kernel::Matrixmultiply
-        } else if avx512::available() {
-            F32Kernel::Avx512
+        let own = if avx512::available() {
+            Some(F32Kernel::Avx512)
         } else if avx2::available() {
-            F32Kernel::Avx2
+            Some(F32Kernel::Avx2)
         } else {
-            F32Kernel::Matrixmultiply
+            None
+        };
+        F32Kernel::choose(f32_kernels(), own, amd_cpu())
+    }
+
+    /// The widest of ours the CPU runs (`own`), unless `kernels` rules them out. `Auto` leaves
+    /// AMD's AVX-512 CPUs to matrixmultiply: there ours ran 0.61-0.90x its speed side by side
+    /// (Zen 4 and Zen 5), where on Intel's (Skylake-SP) it ran 1.1-1.2x
+    /// (results/benchmarks/learner-avx512.md). Our AVX2 kernel stays on AMD's AVX2-only CPUs
+    /// (1.1-1.2x on Zen 2 and two Zen 3 hosts, 0.78-0.96x on one: learner-avx2.md). A rule by
+    /// CPU rather than a timing at start, so that a run's bits do not depend on the host's load.
+    fn choose(kernels: F32Kernels, own: Option<F32Kernel>, amd: bool) -> F32Kernel {
+        match (kernels, own) {
+            (F32Kernels::Matrixmultiply, _) | (_, None) => F32Kernel::Matrixmultiply,
+            (F32Kernels::Auto, Some(F32Kernel::Avx512)) if amd => F32Kernel::Matrixmultiply,
+            (_, Some(kernel)) => kernel,
         }
+    }
+}
+
+/// Whether the CPU is AMD's (its CPUID vendor string is "AuthenticAMD").
+fn amd_cpu() -> bool {
+    cpu_vendor().as_ref().is_some_and(|v| v == b"AuthenticAMD")
+}
+
+/// The CPUID vendor string (leaf 0: EBX, EDX, ECX), where there is CPUID.
+fn cpu_vendor() -> Option<[u8; 12]> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: CPUID leaf 0 exists on every x86_64 CPU and only reads registers.
+        #[allow(unused_unsafe)]
+        let r = unsafe { std::arch::x86_64::__cpuid(0) };
+        let mut v = [0u8; 12];
+        v[..4].copy_from_slice(&r.ebx.to_le_bytes());
+        v[4..8].copy_from_slice(&r.edx.to_le_bytes());
+        v[8..].copy_from_slice(&r.ecx.to_le_bytes());
+        Some(v)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        None
     }
 }
 
@@ -233,5 +287,47 @@ impl Gemm {
         }
         // SAFETY: the caller's contract.
         unsafe { T::gemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_leaves_amd_avx512_to_matrixmultiply_and_keeps_ours_elsewhere() {
+        use F32Kernel::*;
+        let auto = |own, amd| F32Kernel::choose(F32Kernels::Auto, own, amd);
+        assert_eq!(auto(Some(Avx512), true), Matrixmultiply);
+        assert_eq!(auto(Some(Avx512), false), Avx512);
+        assert_eq!(auto(Some(Avx2), true), Avx2);
+        assert_eq!(auto(Some(Avx2), false), Avx2);
+        assert_eq!(auto(None, false), Matrixmultiply);
+        assert_eq!(
+            F32Kernel::choose(F32Kernels::Own, Some(Avx512), true),
+            Avx512
+        );
+        assert_eq!(
+            F32Kernel::choose(F32Kernels::Own, None, true),
+            Matrixmultiply
+        );
+        let mm = F32Kernel::choose(F32Kernels::Matrixmultiply, Some(Avx2), false);
+        assert_eq!(mm, Matrixmultiply);
+    }
+
+    /// CPUID's vendor string against the kernel's own account of the CPU.
+    #[test]
+    #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+    fn cpu_vendor_is_the_one_linux_reports() {
+        let info = std::fs::read_to_string("/proc/cpuinfo").expect("reading /proc/cpuinfo");
+        let reported = info
+            .lines()
+            .find_map(|l| l.strip_prefix("vendor_id"))
+            .and_then(|rest| rest.split(':').nth(1))
+            .map(str::trim)
+            .expect("a vendor_id line in /proc/cpuinfo");
+        let vendor = cpu_vendor().expect("CPUID on x86_64");
+        assert_eq!(std::str::from_utf8(&vendor).ok(), Some(reported));
+        assert_eq!(amd_cpu(), reported == "AuthenticAMD");
     }
 }
