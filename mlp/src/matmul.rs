@@ -124,9 +124,11 @@ impl F32Kernel {
     }
 }
 
-/// Whether the CPU is AMD's (its CPUID vendor string is "AuthenticAMD").
+/// Whether the CPU is AMD's (its CPUID vendor string is "AuthenticAMD"), read once: CPUID traps
+/// to the hypervisor on a VM, and every workspace asks.
 fn amd_cpu() -> bool {
-    cpu_vendor().as_ref().is_some_and(|v| v == b"AuthenticAMD")
+    static AMD: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AMD.get_or_init(|| cpu_vendor().as_ref().is_some_and(|v| v == b"AuthenticAMD"))
 }
 
 /// The CPUID vendor string (leaf 0: EBX, EDX, ECX), where there is CPUID.
