@@ -58,6 +58,23 @@ pub(crate) trait Kernel {
         b: &[f32],
         out: &Out,
     );
+
+    /// One full panel of B from `NR` columns that are each contiguous in p (B read transposed:
+    /// the forward product's Wᵀ): column j's element p at `b + j·csb + p` → `panel[p·NR + j]`.
+    /// Element by element here; a kernel may transpose whole register blocks instead.
+    ///
+    /// # Safety
+    /// `b` must hold NR columns of `kc` contiguous floats, `csb` apart; `panel` is kc × NR.
+    unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) {
+        let nr = Self::NR;
+        for j in 0..nr {
+            // SAFETY: column j < NR, rows 0..kc (caller).
+            let col = unsafe { std::slice::from_raw_parts(b.offset(j as isize * csb), kc) };
+            for (p, &x) in col.iter().enumerate() {
+                panel[p * nr + j] = x;
+            }
+        }
+    }
 }
 
 /// One block of C: its k extent, scaling and top-left corner.
@@ -143,7 +160,7 @@ pub(crate) unsafe fn gemm<K: Kernel>(
         // SAFETY: rows k0..k0+kc of B and columns k0..k0+kc of A lie inside the caller's matrices.
         unsafe {
             let b_block = b.offset(k0 as isize * rsb);
-            pack_b(&mut packs.b, nr, kc, n, b_block, rsb, csb);
+            pack_b::<K>(&mut packs.b, kc, n, b_block, rsb, csb);
             pack_a(&mut packs.a, mr, m, kc, full, a_block, rsa, csa);
         }
         // Later k blocks add to what the first wrote.
@@ -213,19 +230,21 @@ unsafe fn pack_a(
     }
 }
 
-/// B (kc × n, strides rsb, csb) → `[np][kc][nr]`, zero-padded columns.
+/// B (kc × n, strides rsb, csb) → `[np][kc][NR]`, zero-padded columns. Full panels of a
+/// row-major B are copied NR floats at a time, of a column-major B (Wᵀ) by
+/// [`Kernel::pack_columns`]; the last, narrower panel element by element.
 ///
 /// # Safety
 /// `b` must describe a kc × n matrix inside a live allocation.
-unsafe fn pack_b(
+unsafe fn pack_b<K: Kernel>(
     buf: &mut Vec<f32>,
-    nr: usize,
     kc: usize,
     n: usize,
     b: *const f32,
     rsb: isize,
     csb: isize,
 ) {
+    let nr = K::NR;
     let len = n.div_ceil(nr) * kc * nr;
     if buf.len() < len {
         buf.resize(len, 0.0);
@@ -233,20 +252,19 @@ unsafe fn pack_b(
     for (jp, panel) in buf[..len].chunks_exact_mut(kc * nr).enumerate() {
         let j0 = jp * nr;
         let cols = (n - j0).min(nr);
-        if cols < nr {
-            panel.fill(0.0);
-        }
-        if csb == 1 {
-            for p in 0..kc {
-                // SAFETY: row p < kc, columns j0..j0+cols < n.
+        // SAFETY (all three arms): columns j0..j0+cols < n, rows 0..kc of the caller's B.
+        if cols == nr && csb == 1 {
+            for (p, row) in panel.chunks_exact_mut(nr).enumerate() {
                 let src = unsafe {
-                    std::slice::from_raw_parts(b.offset(p as isize * rsb + j0 as isize), cols)
+                    std::slice::from_raw_parts(b.offset(p as isize * rsb + j0 as isize), nr)
                 };
-                panel[p * nr..p * nr + cols].copy_from_slice(src);
+                row.copy_from_slice(src);
             }
+        } else if cols == nr && rsb == 1 {
+            unsafe { K::pack_columns(panel, kc, b.offset(j0 as isize * csb), csb) };
         } else {
+            panel.fill(0.0);
             for j in 0..cols {
-                // SAFETY: column j0 + j < n, rows 0..kc.
                 let col = unsafe { b.offset((j0 + j) as isize * csb) };
                 for p in 0..kc {
                     panel[p * nr + j] = unsafe { *col.offset(p as isize * rsb) };
