@@ -84,6 +84,81 @@ struct Summary<'a> {
     median_epochs: Option<f64>,
     median_env_steps: Option<f64>,
     worst_wall_s: Option<f64>,
+    /// How the medians compare with the published target for this task and algorithm, if any.
+    target: Option<Verdict>,
+    /// What bounds the median seed's epoch (its profile's busiest phase), and which seed that is.
+    bound: Option<(u64, crate::profile_cmd::Bound)>,
+}
+
+/// Issue 13's time-to-solve targets on the project's 2 vCPUs: medians over 3 seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Target {
+    pub median_min: f64,
+    /// The slowest seed's limit, where the target names one.
+    pub worst_min: Option<f64>,
+}
+
+impl Target {
+    /// The target for `task` and `algo` with the fast preset, if one was set.
+    pub fn of(task: Task, algo: Algo) -> Option<Target> {
+        let t = |median_min, worst_min| {
+            Some(Target {
+                median_min,
+                worst_min,
+            })
+        };
+        match (task, algo) {
+            (Task::Push, Algo::Ddpg) => t(5.0, Some(7.0)),
+            (Task::Push, Algo::Td3 | Algo::Sac) => t(10.0, None),
+            (Task::PickAndPlace, Algo::Ddpg) => t(15.0, None),
+            _ => None,
+        }
+    }
+}
+
+/// A bench's medians against its [`Target`]: met, or how many times over.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Verdict {
+    pub target: Target,
+    pub met: bool,
+    /// Median wall over the target's median (> 1 = missed); None when the median seed is unsolved.
+    pub median_ratio: Option<f64>,
+    /// Worst seed's wall over its limit; None without a limit or with an unsolved seed.
+    pub worst_ratio: Option<f64>,
+}
+
+impl Verdict {
+    fn judge(target: Target, median_wall_s: Option<f64>, worst_wall_s: Option<f64>) -> Verdict {
+        let median_ratio = median_wall_s.map(|s| s / 60.0 / target.median_min);
+        let worst_ratio = target
+            .worst_min
+            .and_then(|w| worst_wall_s.map(|s| s / 60.0 / w));
+        let worst_ok = target.worst_min.is_none() || worst_ratio.is_some_and(|r| r <= 1.0);
+        Verdict {
+            target,
+            met: median_ratio.is_some_and(|r| r <= 1.0) && worst_ok,
+            median_ratio,
+            worst_ratio,
+        }
+    }
+
+    fn describe(&self) -> String {
+        let over = |r: Option<f64>| match r {
+            Some(r) if r <= 1.0 => "met".to_string(),
+            Some(r) => format!("{r:.2}x over"),
+            None => "a seed unsolved".to_string(),
+        };
+        let mut line = format!(
+            "target: median <= {:.0} min: {}",
+            self.target.median_min,
+            over(self.median_ratio)
+        );
+        if let Some(w) = self.target.worst_min {
+            line += &format!("; worst seed <= {w:.0} min: {}", over(self.worst_ratio));
+        }
+        line += if self.met { " (met)" } else { " (not met)" };
+        line
+    }
 }
 
 pub fn run(args: SolveArgs) -> Result<()> {
@@ -272,6 +347,11 @@ fn summarise<'a>(args: &'a SolveArgs, seeds: &'a [SeedOutcome]) -> Summary<'a> {
     };
     let walls = of(&|o| o.wall_s);
     let solved = seeds.iter().filter(|o| o.solved).count();
+    let median_wall_s = median_ranked(&walls);
+    let worst_wall_s =
+        (solved == seeds.len()).then(|| walls.iter().flatten().copied().fold(0.0, f64::max));
+    let target =
+        Target::of(args.task, args.algo).map(|t| Verdict::judge(t, median_wall_s, worst_wall_s));
     Summary {
         task: args.task,
         algo: args.algo,
@@ -283,12 +363,21 @@ fn summarise<'a>(args: &'a SolveArgs, seeds: &'a [SeedOutcome]) -> Summary<'a> {
             .into(),
         seeds,
         solved,
-        median_wall_s: median_ranked(&walls),
+        median_wall_s,
         median_epochs: median_ranked(&of(&|o| o.epochs as f64)),
         median_env_steps: median_ranked(&of(&|o| o.env_steps as f64)),
-        worst_wall_s: (solved == seeds.len())
-            .then(|| walls.iter().flatten().copied().fold(0.0, f64::max)),
+        worst_wall_s,
+        target,
+        bound: median_seed(seeds)
+            .and_then(|o| crate::profile_cmd::bound(&o.profile).map(|b| (o.seed, b))),
     }
+}
+
+/// The seed of the median wall time among those with a profile (the lower of two middles).
+fn median_seed(seeds: &[SeedOutcome]) -> Option<&SeedOutcome> {
+    let mut with: Vec<&SeedOutcome> = seeds.iter().filter(|o| !o.profile.is_empty()).collect();
+    with.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+    with.get(with.len().saturating_sub(1) / 2).copied()
 }
 
 fn describe(o: &SeedOutcome) -> String {
@@ -355,6 +444,12 @@ fn print_table(s: &Summary) {
     if let Some(w) = s.worst_wall_s {
         println!("worst seed: {:.1} min", w / 60.0);
     }
+    if let Some(v) = &s.target {
+        println!("{}", v.describe());
+    }
+    if let Some((seed, b)) = &s.bound {
+        println!("bound (seed {seed}, the median): {b}");
+    }
     for o in s.seeds.iter().filter(|o| !o.profile.is_empty()) {
         println!(
             "seed {}: {}",
@@ -374,5 +469,29 @@ mod tests {
         assert_eq!(median_ranked(&[None, None, Some(1.0)]), None);
         assert_eq!(median_ranked(&[Some(2.0), Some(4.0)]), Some(3.0));
         assert_eq!(median_ranked(&[]), None);
+    }
+
+    #[test]
+    fn a_verdict_says_how_far_each_limit_is() {
+        let push_ddpg = Target::of(Task::Push, Algo::Ddpg).unwrap();
+        // Session 32's Zen 4: median 8.9 min, worst 9.6.
+        let v = Verdict::judge(push_ddpg, Some(8.9 * 60.0), Some(9.6 * 60.0));
+        assert!(!v.met);
+        assert!((v.median_ratio.unwrap() - 1.78).abs() < 1e-9);
+        assert!((v.worst_ratio.unwrap() - 9.6 / 7.0).abs() < 1e-9);
+        assert!(v.describe().contains("1.78x over"), "{}", v.describe());
+        // Inside the median but past the worst seed's limit: not met.
+        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(7.5 * 60.0));
+        assert!(!v.met && v.median_ratio.unwrap() < 1.0);
+        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(6.0 * 60.0));
+        assert!(v.met, "{}", v.describe());
+        // An unsolved median seed has no ratio and never meets the target.
+        let v = Verdict::judge(push_ddpg, None, None);
+        assert!(!v.met && v.median_ratio.is_none());
+        assert!(v.describe().contains("a seed unsolved"));
+        // No worst-seed limit for TD3: the median alone decides.
+        let td3 = Target::of(Task::Push, Algo::Td3).unwrap();
+        assert!(Verdict::judge(td3, Some(9.0 * 60.0), None).met);
+        assert_eq!(Target::of(Task::Slide, Algo::Sac), None);
     }
 }

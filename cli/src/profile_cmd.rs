@@ -212,6 +212,56 @@ pub fn headline(profiles: &[ProcessProfile]) -> String {
     format!("per epoch, {}", parts.join("; "))
 }
 
+/// The busiest work of a run: the phase, over all its processes, that takes the most seconds of an
+/// epoch, leaving out waits (a process waiting is bound by another one).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Bound {
+    pub process: String,
+    pub phase: String,
+    pub seconds_per_epoch: f64,
+    /// The phase's share of its process's epoch.
+    pub share: f64,
+}
+
+impl std::fmt::Display for Bound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} {}, {:.1} s an epoch ({:.0} % of its time)",
+            self.process,
+            self.phase,
+            self.seconds_per_epoch,
+            100.0 * self.share
+        )
+    }
+}
+
+/// Phases in which a process waits on another one, or that no work is named for.
+fn is_wait(phase: &str) -> bool {
+    phase.starts_with("waiting")
+        || phase.starts_with("idle")
+        || phase == "other"
+        || phase == "after the last epoch"
+}
+
+pub fn bound(profiles: &[ProcessProfile]) -> Option<Bound> {
+    profiles
+        .iter()
+        .flat_map(|p| {
+            let total: f64 = p.per_epoch.iter().map(|q| q.seconds).sum();
+            p.per_epoch
+                .iter()
+                .filter(|q| !is_wait(&q.name))
+                .map(move |q| Bound {
+                    process: p.process.clone(),
+                    phase: q.name.clone(),
+                    seconds_per_epoch: q.seconds,
+                    share: if total > 0.0 { q.seconds / total } else { 0.0 },
+                })
+        })
+        .max_by(|a, b| a.seconds_per_epoch.total_cmp(&b.seconds_per_epoch))
+}
+
 pub fn run(args: ProfileArgs) -> Result<()> {
     let profiles = read(&args.run)?;
     if args.json {
@@ -309,6 +359,22 @@ mod tests {
         // Phases that overrun the wall time (clock granularity) leave no negative rest.
         assert_eq!(p[1].per_epoch[1].name, "other");
         assert_eq!(p[1].per_epoch[1].seconds, 0.0);
+        // The actor's stepping outlasts the learner's updates; waits never count.
+        let b = bound(&p).unwrap();
+        assert_eq!(
+            (b.process.as_str(), b.phase.as_str()),
+            ("actor-1", "env stepping")
+        );
+        assert_eq!(b.seconds_per_epoch, 4.0);
+        assert!(bound(&p[..1]).is_some_and(|b| b.phase == "updates"));
+        let idle_only = [ProcessProfile {
+            per_epoch: vec![Phase {
+                name: "idle".into(),
+                seconds: 9.0,
+            }],
+            ..p[0].clone()
+        }];
+        assert_eq!(bound(&idle_only), None);
         let table = table(&p);
         assert!(
             table.contains("learner (5 epochs, 3.0 s per epoch, 2 lives)"),
