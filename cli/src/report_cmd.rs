@@ -12,6 +12,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use fetch_env::Task;
 use learner::{EpochMetrics, Preset, TrainConfig};
+use replay::ReplayConfig;
 
 mod figures;
 mod study;
@@ -131,14 +132,17 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
 
 /// What a group's runs were trained with: the preset, the share of grasped starts (a change to
 /// the task's start states), the return horizon (`replay.n_step`, a change to the targets), the
-/// networks' hidden widths and the updates' count and batch, so runs that differ in any never
-/// share a row or a curve.
+/// relabelled goals per real one, the networks' hidden widths and the updates' count and batch,
+/// so runs that differ in any never share a row or a curve.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Setup {
     pub preset: Preset,
     /// `grasped_starts` in thousandths (a share in [0, 1] as an orderable key).
     grasped_permille: u16,
     n_step: usize,
+    /// `replay.replay_k` where it is not the 4 every preset starts from (absolute, as `n_step`:
+    /// the study's runs keep one row whatever a preset later does on one task).
+    replay_k: Option<usize>,
     /// The hidden widths where they are not those the preset's agent starts from on every task
     /// (`TrainConfig::preset_agent`: 3 × 256, the paper's SAC 2 × 256).
     hidden: Option<Vec<usize>>,
@@ -156,6 +160,7 @@ impl Setup {
             preset: cfg.preset,
             grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
             n_step: cfg.replay.n_step,
+            replay_k: unless(cfg.replay.replay_k, ReplayConfig::default().replay_k),
             hidden: (cfg.agent.hidden != own).then(|| cfg.agent.hidden.clone()),
             updates_per_episode: unless(cfg.updates_per_episode, preset.updates_per_episode),
             batch_size: unless(cfg.agent.batch_size, preset.agent.batch_size),
@@ -163,7 +168,7 @@ impl Setup {
     }
 
     /// The name in figure files: `fast`, `fast-grasped500`, `fast-grasped500-n3`,
-    /// `fast-n3-h128-128-128`, `fast-u10-b256`.
+    /// `fast-n3-k8`, `fast-n3-h128-128-128`, `fast-u10-b256`.
     pub fn slug(&self) -> String {
         let mut s = self.preset.to_string();
         if self.grasped_permille > 0 {
@@ -171,6 +176,9 @@ impl Setup {
         }
         if self.n_step != 1 {
             s += &format!("-n{}", self.n_step);
+        }
+        if let Some(k) = self.replay_k {
+            s += &format!("-k{k}");
         }
         if let Some(h) = &self.hidden {
             s += &format!("-h{}", join(h, "-"));
@@ -201,6 +209,9 @@ impl Setup {
         }
         if self.n_step != 1 {
             s += &format!(", {}-step returns", self.n_step);
+        }
+        if let Some(k) = self.replay_k {
+            s += &format!(", {k} relabelled goals per real one");
         }
         if let Some(h) = &self.hidden {
             s += &format!(", {} networks", widths(h));
@@ -760,9 +771,10 @@ mod tests {
             })
             .collect();
         let mut cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
-        // One-step returns and 3 x 256 networks, as every run in results/study: the plain
-        // setup of the tests below.
+        // One-step returns, 4 relabelled goals per real one and 3 x 256 networks, as every run
+        // in results/study: the plain setup of the tests below.
         cfg.replay.n_step = 1;
+        cfg.replay.replay_k = 4;
         cfg.agent.hidden = vec![256, 256, 256];
         Run {
             dir: PathBuf::from("x"),
@@ -936,6 +948,30 @@ mod tests {
                 row(
                     "fast preset, 10 updates per episode, batches of 256",
                     "fast-u10-b256"
+                ),
+            ]
+        );
+    }
+
+    #[test]
+    fn runs_with_other_relabelling_shares_are_a_group_of_their_own() {
+        let default = run_with(&[0.5; 4], 9.0);
+        assert_eq!(default.cfg.replay.replay_k, 4);
+        let mut more = run_with(&[0.9; 4], 9.0);
+        more.cfg.replay.replay_k = 8;
+        let mut also_narrow = run_with(&[0.9; 4], 9.0);
+        also_narrow.cfg.replay.replay_k = 8;
+        also_narrow.cfg.replay.n_step = 3;
+        also_narrow.cfg.agent.hidden = vec![128, 128, 128];
+        let runs = [default, more, also_narrow];
+        assert_eq!(
+            titles_and_slugs(&runs),
+            [
+                row("fast preset", "fast"),
+                row("fast preset, 8 relabelled goals per real one", "fast-k8"),
+                row(
+                    "fast preset, 3-step returns, 8 relabelled goals per real one, 3 × 128 networks",
+                    "fast-n3-k8-h128-128-128"
                 ),
             ]
         );

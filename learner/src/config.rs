@@ -242,11 +242,16 @@ impl TrainConfig {
             // 3 x 128, seed 0 stalled at 0.09 by epoch 125); Slide is not measured. 3 x 128
             // networks, at 2.1-2.4x less time an epoch side by side: DDPG (3-step) at 117, 133,
             // 124; TD3 (3-step) at 127, 185, 160; SAC (1-step) at 162, 112, 164 against
-            // 3 x 256's 117, 105-115, not in 105: sooner on the clock for all three.
+            // 3 x 256's 117, 105-115, not in 105: sooner on the clock for all three. 8
+            // relabelled goals per real one instead of 4, DDPG: solved at 105, 119, 89 where 15
+            // runs of the same seeds took 105-155 (each seed before all five of its own); TD3:
+            // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5). SAC is
+            // not measured with it.
             if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
                 if algo != Algo::Sac {
                     replay.n_step = 3;
+                    replay.replay_k = 8;
                 }
             }
         }
@@ -622,6 +627,14 @@ mod tests {
         assert_eq!(n_step(Preset::Fast, Task::Slide, Algo::Td3), 1);
         assert_eq!(n_step(Preset::Paper, Task::Push, Algo::Ddpg), 1);
         assert_eq!(n_step(Preset::Baselines, Task::Push, Algo::Td3), 1);
+        // 8 relabelled goals per real one: the fast preset's, on Push with DDPG and TD3 only.
+        let replay_k = |p, t, a| TrainConfig::preset(p, t, a).replay.replay_k;
+        assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Ddpg), 8);
+        assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Td3), 8);
+        assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Sac), 4);
+        assert_eq!(replay_k(Preset::Fast, Task::PickAndPlace, Algo::Ddpg), 4);
+        assert_eq!(replay_k(Preset::Paper, Task::Push, Algo::Ddpg), 4);
+        assert_eq!(replay_k(Preset::Baselines, Task::Push, Algo::Td3), 4);
         let hidden = |p, t, a| TrainConfig::preset(p, t, a).agent.hidden;
         assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Ddpg), [128; 3]);
         assert_eq!(hidden(Preset::Fast, Task::Push, Algo::Td3), [128; 3]);

@@ -35,19 +35,21 @@ for cfg in glob.glob("results/study/*/config.toml"):
     if os.path.getsize(os.path.join(os.path.dirname(cfg), "metrics.jsonl")) == 0:
         continue
     c = tomllib.load(open(cfg, "rb"))
-    # Runs with grasped starts (another start-state distribution), another return horizon,
-    # other networks than the preset's own (3 x 256; the paper's SAC 2 x 256) or other update
-    # counts or batches than the preset's (fast: 5 of 1024 an episode; paper: 40 of 256) are
-    # groups of their own.
+    # Runs with grasped starts (another start-state distribution), another return horizon or
+    # relabelling share (replay_k other than 4), other networks than the preset's own (3 x 256;
+    # the paper's SAC 2 x 256) or other update counts or batches than the preset's (fast: 5 of
+    # 1024 an episode; paper: 40 of 256) are groups of their own.
     g = c.get("grasped_starts", 0.0)
     n = c.get("replay", {}).get("n_step", 1)
+    k = c.get("replay", {}).get("replay_k", 4)
     h = c["agent"]["hidden"]
     own = [256, 256] if (c["preset"], c["agent"]["algo"]) == ("paper", "sac") else [256] * 3
     net = (f"{len(h)} × {h[0]}" if len(set(h)) == 1 else "-".join(map(str, h))) + " networks"
     u, b = c["updates_per_episode"], c["agent"]["batch_size"]
     own_u, own_b = (5, 1024) if c["preset"] == "fast" else (40, 256)
     setup = (c["preset"] + (f", grasped starts {g}" if g > 0 else "")
-             + (f", {n}-step returns" if n != 1 else "") + (f", {net}" if h != own else "")
+             + (f", {n}-step returns" if n != 1 else "")
+             + (f", {k} relabelled goals per real one" if k != 4 else "") + (f", {net}" if h != own else "")
              + (f", {u} updates per episode" if u != own_u else "")
              + (f", batches of {b}" if b != own_b else ""))
     groups.add((setup, c["task"], c["agent"]["algo"]))
