@@ -245,8 +245,8 @@ impl TrainConfig {
             // 3 x 256's 117, 105-115, not in 105: sooner on the clock for all three. 8
             // relabelled goals per real one instead of 4, DDPG: solved at 105, 119, 89 where 15
             // runs of the same seeds took 105-155 (each seed before all five of its own); TD3:
-            // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5). SAC is
-            // not measured with it.
+            // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5). SAC
+            // with it (130, 114, 142 against a median 173) is not switched yet.
             if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
                 if algo != Algo::Sac {
