@@ -245,13 +245,14 @@ impl TrainConfig {
             // 3 x 256's 117, 105-115, not in 105: sooner on the clock for all three. 8
             // relabelled goals per real one instead of 4, DDPG: solved at 105, 119, 89 where 15
             // runs of the same seeds took 105-155 (each seed before all five of its own); TD3:
-            // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5). SAC
-            // with it (130, 114, 142 against a median 173) is not switched yet.
+            // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5); SAC
+            // (1-step): 130, 114, 142 against seven runs' 162-188+, 112-174, 164-173 (median 130
+            // against 173).
             if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
+                replay.replay_k = 8;
                 if algo != Algo::Sac {
                     replay.n_step = 3;
-                    replay.replay_k = 8;
                 }
             }
         }
@@ -631,7 +632,7 @@ mod tests {
         let replay_k = |p, t, a| TrainConfig::preset(p, t, a).replay.replay_k;
         assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Ddpg), 8);
         assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Td3), 8);
-        assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Sac), 4);
+        assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Sac), 8);
         assert_eq!(replay_k(Preset::Fast, Task::PickAndPlace, Algo::Ddpg), 4);
         assert_eq!(replay_k(Preset::Paper, Task::Push, Algo::Ddpg), 4);
         assert_eq!(replay_k(Preset::Baselines, Task::Push, Algo::Td3), 4);
