@@ -213,20 +213,7 @@ impl Agent {
         let b = self.cfg.batch_size;
         let af = self.nets.actor.forward_flops(b);
         let cf = self.nets.critics[0].forward_flops(b);
-        // The first layer's input gradient is never needed; ignore that small saving here.
-        match self.cfg.algo {
-            // target actor + target critic + critic fwd/bwd(w) + actor fwd/bwd(w) + critic fwd/bwd(input)
-            Algo::Ddpg => af + cf + 3 * cf + 3 * af + 2 * cf,
-            // critic phase: target actor, 2 target critics, 2 critics fwd/bwd(w); actor phase every
-            // policy_delay: actor fwd/bwd(w) + critic fwd/bwd(input)
-            Algo::Td3 => {
-                let actor_phase = 3 * af + 2 * cf;
-                af + 2 * cf + 2 * 3 * cf + actor_phase / self.cfg.td3.policy_delay as u64
-            }
-            // critic phase: actor on s', 2 target critics, 2 critics fwd/bwd(w); actor phase: actor
-            // fwd/bwd(w), 2 critics fwd/bwd(input)
-            Algo::Sac => af + 2 * cf + 2 * 3 * cf + 3 * af + 2 * 2 * cf,
-        }
+        update_flops_of(&self.cfg, af, cf)
     }
 
     /// Sums the shards' gradients for the listed critics into `self.grads`.
@@ -269,5 +256,23 @@ impl Agent {
     /// Sums a per-shard statistic.
     pub(crate) fn stat(&self, f: impl Fn(&crate::common::ShardStats) -> f64) -> f64 {
         self.shards.iter().map(|s| f(&s.stats)).sum()
+    }
+}
+
+/// One update's matmul FLOPs from one batch's actor (`af`) and critic (`cf`) forward FLOPs.
+/// The first layer's input gradient is never needed; that small saving is ignored here.
+pub(crate) fn update_flops_of(cfg: &AgentConfig, af: u64, cf: u64) -> u64 {
+    match cfg.algo {
+        // target actor + target critic + critic fwd/bwd(w) + actor fwd/bwd(w) + critic fwd/bwd(input)
+        Algo::Ddpg => af + cf + 3 * cf + 3 * af + 2 * cf,
+        // critic phase: target actor, 2 target critics, 2 critics fwd/bwd(w); actor phase every
+        // policy_delay: actor fwd/bwd(w) + critic fwd/bwd(input)
+        Algo::Td3 => {
+            let actor_phase = 3 * af + 2 * cf;
+            af + 2 * cf + 2 * 3 * cf + actor_phase / cfg.td3.policy_delay as u64
+        }
+        // critic phase: actor on s', 2 target critics, 2 critics fwd/bwd(w); actor phase: actor
+        // fwd/bwd(w), 2 critics fwd/bwd(input)
+        Algo::Sac => af + 2 * cf + 2 * 3 * cf + 3 * af + 2 * 2 * cf,
     }
 }

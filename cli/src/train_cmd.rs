@@ -30,7 +30,8 @@ pub struct RunSpec {
     pub epochs: Option<usize>,
     #[arg(long, env = "FETCHRL_SEED")]
     pub seed: Option<u64>,
-    /// Threads for the learner's updates (default: all cores, unless the config sets them).
+    /// Threads for the learner's updates (default: the cores the actors leave, and one more
+    /// where its updates bound an epoch; a config's own count wins).
     #[arg(long, env = "FETCHRL_THREADS")]
     pub threads: Option<usize>,
 }
@@ -251,6 +252,19 @@ pub fn env_overrides() -> Vec<String> {
 /// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
 /// for a learner alone; when actors share the host, the cores they leave and one more).
 pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
+    let cfg = resolve_run(spec, threads)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join("config.toml");
+    cfg.write(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    // A fresh run starts a fresh metrics file.
+    std::fs::write(out.join("metrics.jsonl"), "")?;
+    Ok(cfg)
+}
+
+/// The config a fresh run of `spec` gets with `threads` as this host's learner threads, written
+/// nowhere.
+pub fn resolve_run(spec: &RunSpec, threads: usize) -> Result<TrainConfig> {
     // FETCHRL_SET (compose, Kubernetes) first, then the command line's.
     let mut overrides = env_overrides();
     overrides.extend(spec.overrides.iter().cloned());
@@ -265,21 +279,14 @@ pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainCo
     }
     // This host's cores sit under the file and `--set`, so a configured thread count wins.
     let machine = [format!("agent.threads={threads}")];
-    let cfg = TrainConfig::resolve_layers(
+    Ok(TrainConfig::resolve_layers(
         spec.preset,
         spec.task,
         spec.algo,
         &machine,
         spec.config.as_deref().filter(|c| !c.is_empty()),
         &overrides,
-    )?;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let path = out.join("config.toml");
-    cfg.write(&path)
-        .with_context(|| format!("writing {}", path.display()))?;
-    // A fresh run starts a fresh metrics file.
-    std::fs::write(out.join("metrics.jsonl"), "")?;
-    Ok(cfg)
+    )?)
 }
 
 /// Whether a run's metrics hold a passing solve check.
