@@ -2,7 +2,7 @@
 //! training state in one value — with `update(batch) → Metrics`.
 
 use mlp::parallel::sum_into;
-use mlp::{Activation, Adam, AdamConfig, Mlp, MlpSpec, Threads};
+use mlp::{Adam, AdamConfig, Mlp, Threads};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
@@ -54,14 +54,7 @@ impl Agent {
     pub fn new(cfg: AgentConfig, seed: u64) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let mut rng = Pcg64::seed_from_u64(seed);
-        let a = cfg.action_dim;
-        let actor_spec = match cfg.algo {
-            Algo::Ddpg | Algo::Td3 => {
-                MlpSpec::relu(cfg.input_dim, &cfg.hidden, a, Activation::Tanh)
-            }
-            Algo::Sac => MlpSpec::relu(cfg.input_dim, &cfg.hidden, 2 * a, Activation::Identity),
-        };
-        let critic_spec = MlpSpec::relu(cfg.input_dim + a, &cfg.hidden, 1, Activation::Identity);
+        let (actor_spec, critic_spec) = cfg.network_specs();
         let n_critics = if cfg.algo == Algo::Ddpg { 1 } else { 2 };
         let actor = Mlp::new(actor_spec, &mut rng);
         let critics: Vec<Mlp> = (0..n_critics)

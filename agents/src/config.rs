@@ -153,18 +153,6 @@ impl Default for AgentConfig {
     }
 }
 
-/// Forward FLOPs of a dense net `input → hidden… → output` over `batch` rows.
-fn dense_flops(input: usize, hidden: &[usize], output: usize, batch: usize) -> u64 {
-    let widths: Vec<usize> = std::iter::once(input)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(output))
-        .collect();
-    widths
-        .windows(2)
-        .map(|w| 2 * (w[0] * w[1] * batch) as u64)
-        .sum()
-}
-
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[error("invalid agent config: {0}")]
@@ -197,14 +185,27 @@ impl AgentConfig {
         c
     }
 
+    /// The actor's and each critic's shape: `input → hidden… → action` (tanh; SAC: mean and
+    /// log-std, linear) and `input + action → hidden… → Q`.
+    pub fn network_specs(&self) -> (mlp::MlpSpec, mlp::MlpSpec) {
+        use mlp::{Activation, MlpSpec};
+        let a = self.action_dim;
+        let actor = match self.algo {
+            Algo::Ddpg | Algo::Td3 => {
+                MlpSpec::relu(self.input_dim, &self.hidden, a, Activation::Tanh)
+            }
+            Algo::Sac => MlpSpec::relu(self.input_dim, &self.hidden, 2 * a, Activation::Identity),
+        };
+        let critic = MlpSpec::relu(self.input_dim + a, &self.hidden, 1, Activation::Identity);
+        (actor, critic)
+    }
+
     /// Matmul FLOPs of one update with these networks and batch, as [`crate::Agent::update_flops`]
     /// counts them, without building the networks: what a launcher weighs against env stepping.
     pub fn update_flops(&self) -> u64 {
-        let a = self.action_dim;
-        let actor_out = if self.algo == Algo::Sac { 2 * a } else { a };
-        let af = dense_flops(self.input_dim, &self.hidden, actor_out, self.batch_size);
-        let cf = dense_flops(self.input_dim + a, &self.hidden, 1, self.batch_size);
-        crate::agent::update_flops_of(self, af, cf)
+        let (actor, critic) = self.network_specs();
+        let b = self.batch_size;
+        crate::agent::update_flops_of(self, actor.forward_flops(b), critic.forward_flops(b))
     }
 
     /// Checks the combinations that cannot work.

@@ -250,7 +250,7 @@ pub fn env_overrides() -> Vec<String> {
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
 /// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
-/// for a learner alone; when actors share the host, the cores they leave and one more).
+/// for a learner alone; beside actors, what `launch::learner_threads` gives).
 pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
     let cfg = resolve_run(spec, threads)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

@@ -31,6 +31,14 @@ impl MlpSpec {
             output: output_act,
         }
     }
+
+    /// Matmul FLOPs of one forward pass over `batch` rows (as [`Mlp::forward_flops`]).
+    pub fn forward_flops(&self, batch: usize) -> u64 {
+        self.sizes
+            .windows(2)
+            .map(|w| 2 * (w[0] * w[1] * batch) as u64)
+            .sum()
+    }
 }
 
 /// Where one layer lives in the flat parameter buffer.
