@@ -143,6 +143,7 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     }
     assert_eq!(last["env_steps"], 2000);
     assert_eq!(last["updates"], 1600);
+    assert_policy_lag(&dir, &m);
     assert!(
         dir.join("config.toml").is_file() && dir.join("checkpoint/state.safetensors").is_file()
     );
@@ -193,6 +194,34 @@ fn ddpg_her_solves_reach_within_a_small_budget_and_resumes() {
     );
     assert_profile(&dir, 2, 3);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Every epoch of a multi-process run says how stale its episodes' policy was, and no episode can
+/// be staler than the episodes ahead of it allow, each a cycle of updates: per actor, a queue
+/// (`transport.episode_queue`), the learner's last sweep of it and the one in progress; and the
+/// cycle under way.
+fn assert_policy_lag(dir: &Path, m: &[serde_json::Value]) {
+    let cfg = learner::TrainConfig::from_toml(
+        &std::fs::read_to_string(dir.join("config.toml")).expect("config.toml"),
+    )
+    .expect("the run's config");
+    let actors = std::fs::read_dir(dir.join("profile"))
+        .expect("profile")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("actor-"))
+        .count();
+    assert!(actors >= 1, "no actor profile in {}", dir.display());
+    let cycles = actors * (2 * cfg.transport.episode_queue + 1) + 1;
+    let most = (cycles * cfg.updates_per_episode) as f64;
+    for line in m {
+        let lag = line["policy_lag"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no policy_lag: {line}"));
+        assert!(
+            (0.0..=most).contains(&lag),
+            "lag {lag} outside 0..={most}: {line}"
+        );
+    }
 }
 
 /// `fetchrl profile` of a run whose processes each lived `lives` times over `epochs` epochs: the

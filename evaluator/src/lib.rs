@@ -44,6 +44,10 @@ pub struct EpochMetrics {
     /// Version of the weights evaluated (multi-process runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weight_version: Option<u64>,
+    /// Mean gradient updates between the weights the epoch's training episodes were acted with
+    /// and their storage (multi-process runs; a synchronous loop has none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_lag: Option<f64>,
     /// The check behind "solved", on the epochs whose own test reached the threshold.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solve: Option<SolveCheck>,
@@ -436,6 +440,7 @@ pub fn run(
                 q_mean: s.q_mean,
                 alpha: (!s.alpha.is_nan()).then_some(s.alpha),
                 weight_version: Some(record.version),
+                policy_lag: (!s.policy_lag.is_nan()).then_some(s.policy_lag),
                 solve,
             };
             if let Err(e) = log.append(&line, &record.actor_episodes) {

@@ -168,6 +168,9 @@ fn write_scalars(
     if let Some(a) = m.alpha {
         values.push(("losses/alpha".into(), a));
     }
+    if let Some(lag) = m.policy_lag {
+        values.push(("charts/policy_lag".into(), lag));
+    }
     if let Some(c) = m.solve {
         values.push(("eval/solve_check_success_rate".into(), c.success_rate));
     }

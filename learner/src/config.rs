@@ -173,7 +173,9 @@ impl GrpcConfig {
 pub struct TransportConfig {
     /// Most actor processes the shared-memory services admit. 16.
     pub max_actors: usize,
-    /// Episodes queued at the learner before actors wait. 8.
+    /// Episodes queued per actor at the learner before the actor waits. The learner sweeps a
+    /// queue into its own slots before it reads them, so up to twice this is in flight, each
+    /// episode acted with weights a cycle older than the next (`policy_lag` in the metrics). 8.
     pub episode_queue: usize,
     /// Updates between weight broadcasts; 0 = once per cycle (`updates_per_episode`).
     pub broadcast_every: u64,

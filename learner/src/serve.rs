@@ -16,6 +16,7 @@ use transport::wire::{EpochStats, WeightsRecord};
 use transport::IpcConfig;
 
 mod actors;
+mod lag;
 mod source;
 mod state;
 mod status;

@@ -178,6 +178,7 @@ impl Trainer {
             q_mean: losses.q_mean,
             alpha: losses.alpha,
             weight_version: None,
+            policy_lag: None,
             solve,
         })
     }

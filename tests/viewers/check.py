@@ -34,6 +34,7 @@ def tensorboard(run: Path) -> None:
         "losses/q_mean": "q_mean",
         "charts/epoch": "epoch",
         "charts/updates": "updates",
+        "charts/policy_lag": "policy_lag",
     }
     for tag, key in pairs.items():
         if tag not in tags:

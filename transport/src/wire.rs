@@ -6,7 +6,7 @@ use fetch_env::Task;
 use replay::{Episode, EpisodeShape};
 
 /// Version of every layout in this module; bumped on any change.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 
 const EPISODE_MAGIC: [u8; 4] = *b"FRLE";
 const WEIGHTS_MAGIC: [u8; 4] = *b"FRLW";
@@ -308,6 +308,9 @@ pub struct EpochStats {
     pub q_mean: f64,
     /// NaN when the algorithm has no temperature.
     pub alpha: f64,
+    /// Mean gradient updates between the weights the epoch's episodes were acted with and their
+    /// storage; NaN when none was measured.
+    pub policy_lag: f64,
 }
 
 /// Versioned actor weights plus the normaliser statistics actors need.
@@ -376,7 +379,14 @@ impl WeightsRecord {
         let s = &self.stats;
         w.u64(s.env_steps);
         w.u64(s.episodes);
-        for v in [s.wall_s, s.critic_loss, s.actor_loss, s.q_mean, s.alpha] {
+        for v in [
+            s.wall_s,
+            s.critic_loss,
+            s.actor_loss,
+            s.q_mean,
+            s.alpha,
+            s.policy_lag,
+        ] {
             w.f64(v);
         }
         let listed = &self.actor_episodes[..self.actor_episodes.len().min(MAX_LISTED_ACTORS)];
@@ -452,6 +462,7 @@ impl WeightsRecord {
             actor_loss: r.f64()?,
             q_mean: r.f64()?,
             alpha: r.f64()?,
+            policy_lag: r.f64()?,
         };
         let n = r.u16()? as usize;
         if n > MAX_LISTED_ACTORS {

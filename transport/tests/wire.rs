@@ -150,6 +150,7 @@ fn weights() -> WeightsRecord {
             actor_loss: 2.0,
             q_mean: -3.0,
             alpha: f64::NAN,
+            policy_lag: 12.5,
         },
         actor_episodes: vec![
             transport::wire::ActorEpisodes {

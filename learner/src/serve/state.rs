@@ -9,6 +9,7 @@ use transport::wire::{EpisodeRecord, EpochStats, RunState, WeightsRecord};
 use transport::Ipc;
 
 use super::actors::{count_stored, list_actor_episodes, track_actor, ActorSeen};
+use super::lag::PolicyLag;
 use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
 use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
 use super::versions::VersionLease;
@@ -40,6 +41,8 @@ pub(crate) struct LearnerState<'o> {
     pub report: ServeReport,
     /// The weights' version: only goes up, across restarts too.
     versions: VersionLease,
+    /// The updates between the weights each stored episode was acted with and its storage.
+    lag: PolicyLag,
     /// A stop was asked for over gRPC.
     pub stopping: bool,
     actors: Vec<ActorSeen>,
@@ -97,6 +100,7 @@ impl<'o> LearnerState<'o> {
             grpc,
             report: ServeReport::default(),
             versions: VersionLease::open(&opts.run_dir)?,
+            lag: PolicyLag::default(),
             stopping: false,
             actors: if opts.resumed {
                 checkpoint::actor_marks(&opts.run_dir)?
@@ -109,6 +113,7 @@ impl<'o> LearnerState<'o> {
             last_losses: EpochLosses::default(),
             last_epoch_stats: EpochStats {
                 alpha: f64::NAN,
+                policy_lag: f64::NAN,
                 ..Default::default()
             },
             last_status: Instant::now(),
@@ -142,6 +147,7 @@ impl<'o> LearnerState<'o> {
             &mut self.record,
         );
         self.record.encode(&mut self.bytes);
+        self.lag.sent(self.record.version, self.record.updates);
         if let Some((server, _)) = &self.grpc {
             server.publish_weights(self.versions.current(), &self.bytes);
         }
@@ -204,6 +210,8 @@ impl<'o> LearnerState<'o> {
                 } else {
                     match self.core.ingest(&self.incoming.episode) {
                         Ok(()) => {
+                            let updates = self.core.agent().updates();
+                            self.lag.stored(self.incoming.weight_version, updates);
                             let id = self.incoming.actor_id;
                             count_stored(&mut self.actors, id, arrival.transport);
                             Ingested::Stored
@@ -271,6 +279,7 @@ impl<'o> LearnerState<'o> {
             actor_loss: losses.actor_loss,
             q_mean: losses.q_mean,
             alpha: losses.alpha.unwrap_or(f64::NAN),
+            policy_lag: self.lag.take_epoch_mean(),
         };
         let done = epoch >= self.cfg.epochs;
         list_actor_episodes(&self.actors, &mut self.record.actor_episodes);
