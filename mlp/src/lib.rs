@@ -19,6 +19,7 @@ mod net;
 pub mod optim;
 pub mod parallel;
 mod scalar;
+pub mod skinny;
 
 pub use activation::Activation;
 pub use blocked::F32Gemm;

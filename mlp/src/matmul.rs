@@ -168,6 +168,9 @@ pub(crate) struct Gemm {
     /// `Some` exactly when `kind` is `Bf16`.
     bf16_kernel: Option<Bf16Kernel>,
     f32_kernel: F32Kernel,
+    /// Products with a dimension under 8 run on [`crate::skinny`] (AVX2 + FMA, and not ruled
+    /// out by [`F32Kernels::Matrixmultiply`]).
+    skinny: bool,
     packs: amx::Packs,
     f32_packs: crate::blocked::Packs,
 }
@@ -185,6 +188,7 @@ impl Gemm {
             kind,
             bf16_kernel: (kind == Matmul::Bf16).then(Bf16Kernel::now).flatten(),
             f32_kernel: F32Kernel::now(),
+            skinny: crate::skinny::available() && f32_kernels() != F32Kernels::Matrixmultiply,
             packs: amx::Packs::default(),
             f32_packs: crate::blocked::Packs::default(),
         }
@@ -217,6 +221,34 @@ impl Gemm {
         rsc: isize,
         csc: isize,
     ) {
+        #[cfg(target_arch = "x86_64")]
+        if TypeId::of::<T>() == TypeId::of::<f32>()
+            && self.skinny
+            && crate::skinny::shape(m, k, n, csa, rsb, csb, csc).is_some()
+        {
+            // SAFETY: T is f32 (checked above), so the casts are identities; `skinny` is set
+            // only where the CPU has AVX2 + FMA; the rest is the caller's contract.
+            unsafe {
+                crate::skinny::gemm_f32(
+                    &mut self.f32_packs,
+                    m,
+                    k,
+                    n,
+                    alpha.to_f64() as f32,
+                    a.cast(),
+                    rsa,
+                    csa,
+                    b.cast(),
+                    rsb,
+                    csb,
+                    beta.to_f64() as f32,
+                    c.cast(),
+                    rsc,
+                    csc,
+                )
+            };
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
             let bf16 = match self.bf16_kernel {

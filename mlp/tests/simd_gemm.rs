@@ -3,7 +3,7 @@
 //! of the kernels' 12 × 32 and 6 × 16 blocks; k longer than one packed block; alpha, beta 0 and
 //! not).
 
-use mlp::{avx2, avx512};
+use mlp::{avx2, avx512, skinny};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -161,4 +161,103 @@ fn avx2_gemm_matches_an_f64_product_on_every_layout_and_edge() {
         return;
     }
     check_all(avx2::gemm_f32, &mut Pcg64::seed_from_u64(12));
+}
+
+/// The output layers' products at the learner's sizes — forward dots (1024 × 128 · 128 × 1 and
+/// × 4), weight gradients (1 and 4 rows from k = 1024), input gradients (k = 1 and 4) — then
+/// edges of the register chunks and every layout (those that are not skinny run on
+/// matrixmultiply, which must be called right too).
+#[test]
+fn skinny_gemm_matches_an_f64_product_on_every_layout_and_edge() {
+    use Layout::*;
+    if !skinny::available() {
+        eprintln!("skipped: this CPU has no AVX2 + FMA (skinny products run on matrixmultiply)");
+        return;
+    }
+    let rng = &mut Pcg64::seed_from_u64(13);
+    let gemm: Gemm = skinny::gemm_f32;
+    for n in [1, 4] {
+        // Forward: input (row-major) · Wᵀ (W row-major, read column-major).
+        check(
+            gemm, 1024, 128, n, RowMajor, ColMajor, RowMajor, 1.0, 0.0, rng,
+        );
+        check(gemm, 1, 128, n, RowMajor, ColMajor, RowMajor, 1.0, 0.0, rng);
+        // Weight gradient: curᵀ (cur row-major, read column-major) · input, accumulated or not.
+        check(
+            gemm, n, 1024, 128, ColMajor, RowMajor, RowMajor, 1.0, 0.0, rng,
+        );
+        check(
+            gemm, n, 1024, 128, ColMajor, RowMajor, RowMajor, 1.0, 1.0, rng,
+        );
+        // Input gradient: cur · W.
+        check(
+            gemm, 1024, n, 128, RowMajor, RowMajor, RowMajor, 1.0, 0.0, rng,
+        );
+    }
+    for (m, k, n) in [
+        (1, 1, 1),
+        (5, 7, 3),
+        (3, 9, 7),
+        (7, 300, 33),
+        (300, 5, 50),
+        (13, 17, 2),
+        (6, 0, 20),
+        (9, 31, 16),
+        (2, 64, 15),
+    ] {
+        for (alpha, beta) in [(1.0, 0.0), (-1.5, 0.25)] {
+            for la in [RowMajor, ColMajor, General] {
+                for lb in [RowMajor, ColMajor, General] {
+                    for lc in [RowMajor, ColMajor, General] {
+                        check(gemm, m, k, n, la, lb, lc, alpha, beta, rng);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A dots product's row does not depend on the rows beside it: one row alone gives the bits it
+/// gets in a batch of 1024 (what lets an actor's batch-1 forward match a training forward).
+#[test]
+fn skinny_dots_give_a_row_the_same_bits_at_any_batch() {
+    if !skinny::available() {
+        eprintln!("skipped: this CPU has no AVX2 + FMA");
+        return;
+    }
+    let rng = &mut Pcg64::seed_from_u64(14);
+    let (m, k, n) = (1024, 131, 4);
+    let a: Vec<f32> = (0..m * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let w: Vec<f32> = (0..n * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let run = |rows: usize, a: &[f32]| {
+        let mut c = vec![0.0f32; rows * n];
+        let mut packs = avx512::Packs::default();
+        // SAFETY: AVX2 + FMA checked; a is rows × k, w is n × k read as k × n, c is rows × n.
+        unsafe {
+            skinny::gemm_f32(
+                &mut packs,
+                rows,
+                k,
+                n,
+                1.0,
+                a.as_ptr(),
+                k as isize,
+                1,
+                w.as_ptr(),
+                1,
+                k as isize,
+                0.0,
+                c.as_mut_ptr(),
+                n as isize,
+                1,
+            )
+        };
+        c
+    };
+    let all = run(m, &a);
+    for r in [0, 1, 517, 1023] {
+        let one = run(1, &a[r * k..(r + 1) * k]);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one), bits(&all[r * n..(r + 1) * n]), "row {r}");
+    }
 }
