@@ -143,6 +143,8 @@ pub struct Setup {
     /// `replay.replay_k` where it is not the 4 every preset starts from (absolute, as `n_step`:
     /// the study's runs keep one row whatever a preset later does on one task).
     replay_k: Option<usize>,
+    /// With energy-prioritised replay (EBP): its clip and temperature in thousandths.
+    energy: Option<(u32, u32)>,
     /// The hidden widths where they are not those the preset's agent starts from on every task
     /// (`TrainConfig::preset_agent`: 3 × 256, the paper's SAC 2 × 256).
     hidden: Option<Vec<usize>>,
@@ -161,6 +163,10 @@ impl Setup {
             grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
             n_step: cfg.replay.n_step,
             replay_k: unless(cfg.replay.replay_k, ReplayConfig::default().replay_k),
+            energy: cfg.replay.energy_priority().map(|p| {
+                let permille = |x: f64| (x * 1000.0).round() as u32;
+                (permille(p.clip), permille(p.temperature))
+            }),
             hidden: (cfg.agent.hidden != own).then(|| cfg.agent.hidden.clone()),
             updates_per_episode: unless(cfg.updates_per_episode, preset.updates_per_episode),
             batch_size: unless(cfg.agent.batch_size, preset.agent.batch_size),
@@ -179,6 +185,9 @@ impl Setup {
         }
         if let Some(k) = self.replay_k {
             s += &format!("-k{k}");
+        }
+        if let Some((clip, temperature)) = self.energy {
+            s += &format!("-ebp{clip}-{temperature}");
         }
         if let Some(h) = &self.hidden {
             s += &format!("-h{}", join(h, "-"));
@@ -212,6 +221,13 @@ impl Setup {
         }
         if let Some(k) = self.replay_k {
             s += &format!(", {k} relabelled goals per real one");
+        }
+        if let Some((clip, temperature)) = self.energy {
+            s += &format!(
+                ", energy-prioritised replay (clip {}, temperature {})",
+                f64::from(clip) / 1000.0,
+                f64::from(temperature) / 1000.0
+            );
         }
         if let Some(h) = &self.hidden {
             s += &format!(", {} networks", widths(h));
@@ -972,6 +988,34 @@ mod tests {
                 row(
                     "fast preset, 3-step returns, 8 relabelled goals per real one, 3 × 128 networks",
                     "fast-n3-k8-h128-128-128"
+                ),
+            ]
+        );
+    }
+
+    #[test]
+    fn runs_with_energy_prioritised_replay_are_a_group_of_their_own() {
+        let uniform = run_with(&[0.5; 4], 9.0);
+        let mut ebp = run_with(&[0.9; 4], 9.0);
+        ebp.cfg.replay.prioritization = replay::Prioritization::Energy;
+        let mut hotter = run_with(&[0.9; 4], 9.0);
+        hotter.cfg.replay.prioritization = replay::Prioritization::Energy;
+        hotter.cfg.replay.energy_temperature = 2.5;
+        // Energy settings of a run that does not prioritise do not set it apart.
+        let mut unused = run_with(&[0.5; 4], 9.0);
+        unused.cfg.replay.clip_energy = 2.0;
+        let runs = [uniform, ebp, hotter, unused];
+        assert_eq!(
+            titles_and_slugs(&runs),
+            [
+                ("fast preset".to_string(), "fast".to_string(), 2),
+                row(
+                    "fast preset, energy-prioritised replay (clip 0.5, temperature 1)",
+                    "fast-ebp500-1000"
+                ),
+                row(
+                    "fast preset, energy-prioritised replay (clip 0.5, temperature 2.5)",
+                    "fast-ebp500-2500"
                 ),
             ]
         );

@@ -399,6 +399,19 @@ impl TrainConfig {
                 can.join(", ")
             )));
         }
+        let r = &self.replay;
+        if r.clip_energy.is_nan() || r.clip_energy <= 0.0 {
+            return Err(ConfigError::Invalid(format!(
+                "replay.clip_energy = {} must be positive (it caps each step's energy gain)",
+                r.clip_energy
+            )));
+        }
+        if !r.energy_temperature.is_finite() || r.energy_temperature < 0.0 {
+            return Err(ConfigError::Invalid(format!(
+                "replay.energy_temperature = {} must be a finite number ≥ 0",
+                r.energy_temperature
+            )));
+        }
         if self.updates_per_episode > MAX_UPDATES_PER_EPISODE {
             return Err(ConfigError::Invalid(format!(
                 "updates_per_episode = {} is more than {MAX_UPDATES_PER_EPISODE}",
@@ -746,6 +759,9 @@ mod tests {
         assert!(r(&["agent.input_dim=10"]).contains("input_dim"));
         assert!(r(&["replay.n_step=0"]).contains("replay.n_step = 0"));
         assert!(r(&["replay.n_step=51"]).contains("replay.n_step = 51"));
+        assert!(r(&["replay.clip_energy=0"]).contains("replay.clip_energy = 0"));
+        assert!(r(&["replay.energy_temperature=-1"]).contains("replay.energy_temperature = -1"));
+        assert!(r(&["replay.prioritization=\"td\""]).contains("prioritization"));
         // Push's gripper is blocked: nothing to start holding.
         assert!(r(&["grasped_starts=0.5"]).contains("(only pick_and_place)"));
         let pnp = |v: &str| {

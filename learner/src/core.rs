@@ -63,7 +63,8 @@ impl LearnerCore {
             .map_err(|e| crate::Error::Config(e.to_string()))?;
         let shape = shape_of(&cfg);
         let b = cfg.agent.batch_size;
-        let buffer = ReplayBuffer::new(shape, cfg.replay.capacity);
+        let buffer = ReplayBuffer::new(shape, cfg.replay.capacity)
+            .with_energy_priority(cfg.replay.energy_priority());
         crate::memory::check_replay_fits(buffer.bytes_when_full(), cfg.replay.capacity)?;
         Ok(LearnerCore {
             // The reward rule alone: the learner needs no simulator to relabel.

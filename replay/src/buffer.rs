@@ -5,6 +5,7 @@ use fetch_env::GoalReward;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::energy::{trajectory_energy, EnergyPriority, Prioritization, SumTree};
 use crate::episode::{Episode, EpisodeError, EpisodeShape};
 use crate::normalizer::Normalizer;
 
@@ -29,6 +30,13 @@ pub struct ReplayConfig {
     /// success back faster at the cost of bias from the exploring behaviour policy (MHER,
     /// Yang et al. 2021).
     pub n_step: usize,
+    /// How a batch's episodes are drawn: "none" (uniformly, HER) or "energy" (in proportion to
+    /// the energy the object gained over the episode: EBP, Zhao & Tresp 2018). "none".
+    pub prioritization: Prioritization,
+    /// EBP: each step's energy gain is clipped to [0, clip_energy] before the episode's sum. 0.5.
+    pub clip_energy: f64,
+    /// EBP: an episode's weight is its energy^(1 / (energy_temperature + 0.01)). 1.
+    pub energy_temperature: f64,
 }
 
 impl Default for ReplayConfig {
@@ -40,11 +48,22 @@ impl Default for ReplayConfig {
             norm_eps: 0.01,
             norm_clip: 5.0,
             n_step: 1,
+            prioritization: Prioritization::None,
+            clip_energy: 0.5,
+            energy_temperature: 1.0,
         }
     }
 }
 
 impl ReplayConfig {
+    /// EBP's settings when episodes are drawn by energy, else None.
+    pub fn energy_priority(&self) -> Option<EnergyPriority> {
+        (self.prioritization == Prioritization::Energy).then_some(EnergyPriority {
+            clip: self.clip_energy,
+            temperature: self.energy_temperature,
+        })
+    }
+
     /// Probability that a sampled transition's goal is replaced by a future achieved goal.
     pub fn future_p(&self) -> f64 {
         1.0 - 1.0 / (1.0 + self.replay_k as f64)
@@ -117,6 +136,8 @@ pub struct ReplayBuffer {
     actions: Vec<f32>,
     /// Episodes stored since creation (the next slot is `stored % slots`).
     stored: u64,
+    /// With EBP: the settings, and each slot's weight.
+    energy: Option<(EnergyPriority, SumTree)>,
 }
 
 impl ReplayBuffer {
@@ -131,6 +152,42 @@ impl ReplayBuffer {
             desired: Vec::new(),
             actions: Vec::new(),
             stored: 0,
+            energy: None,
+        }
+    }
+
+    /// Draws episodes by their energy (EBP) instead of uniformly; episodes already held get
+    /// their weights now.
+    pub fn with_energy_priority(mut self, priority: Option<EnergyPriority>) -> Self {
+        self.energy = priority.map(|p| (p, SumTree::new(self.slots)));
+        self.weigh_held();
+        self
+    }
+
+    /// The trajectory energy of the episode in `slot` (EBP's measure, with its clip).
+    fn slot_energy(&self, slot: usize, clip: f64) -> f64 {
+        let per = (self.shape.steps + 1) * self.shape.goal_dim;
+        trajectory_energy(
+            &self.achieved[slot * per..(slot + 1) * per],
+            self.shape.goal_dim,
+            clip,
+        )
+    }
+
+    /// Sets the EBP weight of the episode in `slot` (nothing without EBP).
+    fn weigh(&mut self, slot: usize) {
+        let Some(p) = self.energy.as_ref().map(|(p, _)| *p) else {
+            return;
+        };
+        let w = p.weight(self.slot_energy(slot, p.clip));
+        if let Some((_, tree)) = self.energy.as_mut() {
+            tree.set(slot, w);
+        }
+    }
+
+    fn weigh_held(&mut self) {
+        for slot in 0..self.episodes() {
+            self.weigh(slot);
         }
     }
 
@@ -174,11 +231,13 @@ impl ReplayBuffer {
         put(&mut self.desired, &ep.desired, t * s.goal_dim);
         put(&mut self.actions, &ep.actions, t * s.action_dim);
         self.stored += 1;
+        self.weigh(slot);
         Ok(())
     }
 
-    /// Samples `out.rows` transitions uniformly over stored episodes and steps, relabels goals with
-    /// HER 'future', and recomputes each row's rewards against its goal with `reward` (batched,
+    /// Samples `out.rows` transitions over stored episodes (uniformly, or by weight with EBP; an
+    /// EBP buffer whose episodes all have no energy draws uniformly) and uniformly over steps,
+    /// relabels goals with HER 'future', and recomputes each row's rewards against its goal with `reward` (batched,
     /// one call per step of the n-step sum). Allocates nothing.
     ///
     /// # Panics
@@ -194,8 +253,16 @@ impl ReplayBuffer {
         assert!(self.episodes() > 0, "sampling from an empty replay buffer");
         assert!(returns.n_step > 0, "n_step must be at least 1");
         let n = self.episodes();
+        let tree = self
+            .energy
+            .as_ref()
+            .map(|(_, tree)| tree)
+            .filter(|tree| tree.total() > 0.0);
         for i in 0..out.rows {
-            let e = rng.gen_range(0..n);
+            let e = match tree {
+                Some(tree) => tree.find(rng.gen::<f64>() * tree.total()),
+                None => rng.gen_range(0..n),
+            };
             let (t, future) = her_indices(rng, self.shape.steps, future_p);
             self.write_row(e, t, future, i, out);
             out.origin[i] = (e, t);
@@ -283,6 +350,7 @@ impl ReplayBuffer {
         self.desired = desired;
         self.actions = actions;
         self.stored = stored;
+        self.weigh_held();
     }
 }
 
