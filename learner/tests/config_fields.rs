@@ -47,6 +47,9 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("replay.norm_eps", Ok("0.0")),
     ("replay.norm_clip", Ok("-5.0")),
     ("replay.n_step", Ok("0")),
+    ("replay.prioritization", Ok("\"tderror\"")),
+    ("replay.clip_energy", Ok("0.0")),
+    ("replay.energy_temperature", Ok("-1.0")),
     ("transport.max_actors", Ok("0")),
     ("transport.episode_queue", Ok("0")),
     (
