@@ -222,34 +222,6 @@ impl Gemm {
         csc: isize,
     ) {
         #[cfg(target_arch = "x86_64")]
-        if TypeId::of::<T>() == TypeId::of::<f32>()
-            && self.skinny
-            && crate::skinny::shape(m, k, n, csa, rsb, csb, csc).is_some()
-        {
-            // SAFETY: T is f32 (checked above), so the casts are identities; `skinny` is set
-            // only where the CPU has AVX2 + FMA; the rest is the caller's contract.
-            unsafe {
-                crate::skinny::gemm_f32(
-                    &mut self.f32_packs,
-                    m,
-                    k,
-                    n,
-                    alpha.to_f64() as f32,
-                    a.cast(),
-                    rsa,
-                    csa,
-                    b.cast(),
-                    rsb,
-                    csb,
-                    beta.to_f64() as f32,
-                    c.cast(),
-                    rsc,
-                    csc,
-                )
-            };
-            return;
-        }
-        #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
             let bf16 = match self.bf16_kernel {
                 Some(Bf16Kernel::Amx) if amx::worth_it(m, k, n) => {
@@ -288,7 +260,10 @@ impl Gemm {
         }
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
+            // Skinny shapes never pass the bf16 kernels' `worth_it`, so they reach here.
+            let skinny = self.skinny && crate::skinny::shape(m, k, n, csa, rsb, csb, csc).is_some();
             let own = match self.f32_kernel {
+                _ if skinny => Some(crate::skinny::gemm_f32 as crate::F32Gemm),
                 F32Kernel::Avx512 if avx512::worth_it(k, n) => {
                     Some(avx512::gemm_f32 as crate::F32Gemm)
                 }
@@ -297,8 +272,8 @@ impl Gemm {
             };
             if let Some(gemm) = own {
                 // SAFETY: T is f32 (checked above), so the casts are identities; `f32_kernel`
-                // names a kernel only when the CPU has its instructions; the rest is the
-                // caller's contract.
+                // names a kernel, and `skinny` is set, only when the CPU has its instructions;
+                // the rest is the caller's contract.
                 unsafe {
                     gemm(
                         &mut self.f32_packs,
