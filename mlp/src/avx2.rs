@@ -88,6 +88,82 @@ impl Kernel for Avx2 {
             kernel::<ROWS>(block, a, step, b, out)
         }
     }
+
+    unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the trait's contract, with AVX2 available (this kernel runs only then).
+        unsafe {
+            pack_columns(panel, kc, b, csb)
+        }
+    }
+}
+
+/// [`Kernel::pack_columns`] by 8 × 8 register transposes: each block of 8 columns × 8 rows of B
+/// is 8 loads, 24 shuffles and 8 stores, where element by element it is 64 of each. The forward
+/// product packs Wᵀ so on every call; at 256 × 256 weights it ran 1.04× the time of the same
+/// product with B row-major element by element, 0.99× so (Zen 3,
+/// results/benchmarks/learner-avx2-pack-zen3.txt). Rows past the last whole 8 go element by
+/// element.
+///
+/// # Safety
+/// AVX2 must be available; as [`Kernel::pack_columns`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) {
+    use std::arch::x86_64::*;
+    debug_assert!(panel.len() == kc * NR);
+    let whole = kc / 8 * 8;
+    for h in 0..NR / 8 {
+        for p0 in (0..whole).step_by(8) {
+            let mut rows = [_mm256_setzero_ps(); 8];
+            for (i, row) in rows.iter_mut().enumerate() {
+                // SAFETY: column 8h + i < NR, rows p0..p0 + 8 ≤ kc (caller).
+                *row =
+                    unsafe { _mm256_loadu_ps(b.offset((8 * h + i) as isize * csb + p0 as isize)) };
+            }
+            for (q, v) in transpose8(rows).into_iter().enumerate() {
+                let at = (p0 + q) * NR + 8 * h;
+                // SAFETY: at + 8 ≤ kc · NR = panel.len().
+                unsafe { _mm256_storeu_ps(panel.as_mut_ptr().add(at), v) };
+            }
+        }
+    }
+    for j in 0..NR {
+        for p in whole..kc {
+            // SAFETY: column j < NR, row p < kc (caller).
+            panel[p * NR + j] = unsafe { *b.offset(j as isize * csb + p as isize) };
+        }
+    }
+}
+
+/// `r[i]` lane `j` → `out[j]` lane `i`: two rounds of in-lane shuffles, then one of 128-bit
+/// halves.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn transpose8(r: [std::arch::x86_64::__m256; 8]) -> [std::arch::x86_64::__m256; 8] {
+    use std::arch::x86_64::*;
+    let mut t = [_mm256_setzero_ps(); 8];
+    for i in 0..4 {
+        t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+    }
+    // u[4g + e] lane 4l + s = element 4l + e of row 4g + s.
+    let mut u = [_mm256_setzero_ps(); 8];
+    for g in 0..2 {
+        let (lo, hi) = (t[4 * g], t[4 * g + 1]);
+        let (lo2, hi2) = (t[4 * g + 2], t[4 * g + 3]);
+        u[4 * g] = _mm256_shuffle_ps::<0x44>(lo, lo2);
+        u[4 * g + 1] = _mm256_shuffle_ps::<0xEE>(lo, lo2);
+        u[4 * g + 2] = _mm256_shuffle_ps::<0x44>(hi, hi2);
+        u[4 * g + 3] = _mm256_shuffle_ps::<0xEE>(hi, hi2);
+    }
+    // Low halves give elements 0-3, high halves 4-7; rows 0-3 from u[e], 4-7 from u[4 + e].
+    let mut out = [_mm256_setzero_ps(); 8];
+    for e in 0..4 {
+        out[e] = _mm256_permute2f128_ps::<0x20>(u[e], u[4 + e]);
+        out[4 + e] = _mm256_permute2f128_ps::<0x31>(u[e], u[4 + e]);
+    }
+    out
 }
 
 /// One MR × NR block of C, as [`Kernel::block`].
@@ -156,6 +232,36 @@ unsafe fn kernel<const ROWS: bool>(
                 _mm256_storeu_ps(lanes.as_mut_ptr(), row[0]);
                 _mm256_storeu_ps(lanes.as_mut_ptr().add(8), row[1]);
                 out.write_row(block, r, &lanes);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn columns_packed_by_register_transposes_land_where_element_by_element_puts_them() {
+        if !available() {
+            eprintln!("no AVX2 + FMA here: the register transpose cannot run");
+            return;
+        }
+        for kc in [1, 7, 8, 9, 15, 24, 128, 256] {
+            let csb = kc + 3;
+            // Distinct values, so a misplaced element shows.
+            let b: Vec<f32> = (0..NR * csb).map(|i| i as f32 * 0.25 - 9.0).collect();
+            let mut packed = vec![f32::NAN; kc * NR];
+            // SAFETY: AVX2 checked; b holds NR columns of kc floats, csb apart.
+            unsafe { pack_columns(&mut packed, kc, b.as_ptr(), csb as isize) };
+            for p in 0..kc {
+                for j in 0..NR {
+                    assert_eq!(
+                        packed[p * NR + j],
+                        b[j * csb + p],
+                        "kc {kc}, row {p}, column {j}"
+                    );
+                }
             }
         }
     }
