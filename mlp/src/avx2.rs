@@ -6,7 +6,7 @@
 //! BLIS Haswell shape) and reads A in place. The packing and blocking are [`crate::blocked`]'s.
 
 pub use crate::blocked::Packs;
-use crate::blocked::{Block, Kernel, Out};
+use crate::blocked::{pack_column_rows, Block, Kernel, Out};
 
 /// Rows of C one kernel call computes (one broadcast of A each per k).
 const MR: usize = 6;
@@ -128,12 +128,8 @@ unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) 
             }
         }
     }
-    for j in 0..NR {
-        for p in whole..kc {
-            // SAFETY: column j < NR, row p < kc (caller).
-            panel[p * NR + j] = unsafe { *b.offset(j as isize * csb + p as isize) };
-        }
-    }
+    // SAFETY: as above, rows whole..kc.
+    unsafe { pack_column_rows(panel, NR, whole..kc, b, csb) }
 }
 
 /// `r[i]` lane `j` → `out[j]` lane `i`: two rounds of in-lane shuffles, then one of 128-bit

@@ -8,7 +8,7 @@
 //! The packing and blocking around it are [`crate::blocked`]'s, shared with the AVX2 kernel.
 
 pub use crate::blocked::Packs;
-use crate::blocked::{Block, Kernel, Out};
+use crate::blocked::{pack_column_rows, Block, Kernel, Out};
 
 /// Rows of C one kernel call computes (one broadcast of A each per k).
 const MR: usize = 12;
@@ -129,12 +129,8 @@ unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) 
             }
         }
     }
-    for j in 0..NR {
-        for p in whole..kc {
-            // SAFETY: column j < NR, row p < kc (caller).
-            panel[p * NR + j] = unsafe { *b.offset(j as isize * csb + p as isize) };
-        }
-    }
+    // SAFETY: as above, rows whole..kc.
+    unsafe { pack_column_rows(panel, NR, whole..kc, b, csb) }
 }
 
 /// `r[i]` lane `j` → `out[j]` lane `i`: two rounds of in-lane shuffles, then two of 128-bit lanes.

@@ -66,13 +66,29 @@ pub(crate) trait Kernel {
     /// # Safety
     /// `b` must hold NR columns of `kc` contiguous floats, `csb` apart; `panel` is kc × NR.
     unsafe fn pack_columns(panel: &mut [f32], kc: usize, b: *const f32, csb: isize) {
-        let nr = Self::NR;
-        for j in 0..nr {
-            // SAFETY: column j < NR, rows 0..kc (caller).
-            let col = unsafe { std::slice::from_raw_parts(b.offset(j as isize * csb), kc) };
-            for (p, &x) in col.iter().enumerate() {
-                panel[p * nr + j] = x;
-            }
+        // SAFETY: the caller's contract.
+        unsafe { pack_column_rows(panel, Self::NR, 0..kc, b, csb) }
+    }
+}
+
+/// Rows `rows` of a panel of `nr` columns packed element by element, as
+/// [`Kernel::pack_columns`]: the whole panel by default, the rows past a kernel's register
+/// blocks otherwise.
+///
+/// # Safety
+/// As [`Kernel::pack_columns`], with `rows.end ≤ kc` and `nr` the panel's column count.
+pub(crate) unsafe fn pack_column_rows(
+    panel: &mut [f32],
+    nr: usize,
+    rows: std::ops::Range<usize>,
+    b: *const f32,
+    csb: isize,
+) {
+    for j in 0..nr {
+        // SAFETY: column j < nr, rows < kc (caller).
+        let col = unsafe { std::slice::from_raw_parts(b.offset(j as isize * csb), rows.end) };
+        for p in rows.clone() {
+            panel[p * nr + j] = col[p];
         }
     }
 }
