@@ -203,10 +203,13 @@ impl Agent {
     /// Matmul FLOPs of one update (for the benchmark's GFLOP/s), counting what the update computes:
     /// forward = 1, backward with weight and input gradients = 2, input-only backward = 1 unit.
     pub fn update_flops(&self) -> u64 {
-        let b = self.cfg.batch_size;
-        let af = self.nets.actor.forward_flops(b);
-        let cf = self.nets.critics[0].forward_flops(b);
-        update_flops_of(&self.cfg, af, cf)
+        let (b, m) = (self.cfg.batch_size, self.cfg.actor_rows());
+        let (actor, critic) = (&self.nets.actor, &self.nets.critics[0]);
+        update_flops_of(
+            &self.cfg,
+            [actor.forward_flops(b), actor.forward_flops(m)],
+            [critic.forward_flops(b), critic.forward_flops(m)],
+        )
     }
 
     /// Sums the shards' gradients for the listed critics into `self.grads`.
@@ -252,18 +255,19 @@ impl Agent {
     }
 }
 
-/// One update's matmul FLOPs from one batch's actor (`af`) and critic (`cf`) forward FLOPs.
+/// One update's matmul FLOPs from the actor's (`af`) and critic's (`cf`) forward FLOPs on the
+/// whole batch (`[0]`) and on the actor's rows (`[1]`, [`AgentConfig::actor_rows`]).
 /// The first layer's input gradient is never needed; that small saving is ignored here.
-pub(crate) fn update_flops_of(cfg: &AgentConfig, af: u64, cf: u64) -> u64 {
+pub(crate) fn update_flops_of(cfg: &AgentConfig, af: [u64; 2], cf: [u64; 2]) -> u64 {
+    // The actor phase: actor fwd/bwd(w) + critic fwd/bwd(input), on the actor's rows.
+    let actor_phase = 3 * af[1] + 2 * cf[1];
+    let (af, cf) = (af[0], cf[0]);
     match cfg.algo {
-        // target actor + target critic + critic fwd/bwd(w) + actor fwd/bwd(w) + critic fwd/bwd(input)
-        Algo::Ddpg => af + cf + 3 * cf + 3 * af + 2 * cf,
-        // critic phase: target actor, 2 target critics, 2 critics fwd/bwd(w); actor phase every
-        // policy_delay: actor fwd/bwd(w) + critic fwd/bwd(input)
-        Algo::Td3 => {
-            let actor_phase = 3 * af + 2 * cf;
-            af + 2 * cf + 2 * 3 * cf + actor_phase / cfg.td3.policy_delay as u64
-        }
+        // target actor + target critic + critic fwd/bwd(w), then the actor phase
+        Algo::Ddpg => af + cf + 3 * cf + actor_phase,
+        // critic phase: target actor, 2 target critics, 2 critics fwd/bwd(w); the actor phase
+        // every policy_delay
+        Algo::Td3 => af + 2 * cf + 2 * 3 * cf + actor_phase / cfg.td3.policy_delay as u64,
         // critic phase: actor on s', 2 target critics, 2 critics fwd/bwd(w); actor phase: actor
         // fwd/bwd(w), 2 critics fwd/bwd(input)
         Algo::Sac => af + 2 * cf + 2 * 3 * cf + 3 * af + 2 * 2 * cf,

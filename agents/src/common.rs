@@ -114,6 +114,13 @@ pub(crate) fn rows<'a>(m: &'a [f32], range: &std::ops::Range<usize>, width: usiz
     &m[range.start * width..range.end * width]
 }
 
+/// How many of a shard's rows `r` (its first ones) the actor's loss takes when `m` of the batch's
+/// `b` rows do: the shards' shares sum to exactly `m`.
+#[inline]
+pub(crate) fn actor_share(r: &std::ops::Range<usize>, b: usize, m: usize) -> usize {
+    r.end * m / b - r.start * m / b
+}
+
 /// Writes `[s_i, a_i]` rows: the critic's input.
 pub(crate) fn fill_sa(sa: &mut [f32], s: &[f32], a: &[f32], s_dim: usize, a_dim: usize, n: usize) {
     for i in 0..n {

@@ -63,6 +63,11 @@ pub struct AgentConfig {
     pub action_l2: f64,
     /// Batch size. 256.
     pub batch_size: usize,
+    /// Fraction of each batch the actor's loss is taken on (DDPG, TD3): the first rows of each
+    /// thread's share, in proportion to its size — a random subset, since the batch is drawn at
+    /// random. 1 = the whole batch. The actor's half of a DDPG update's products scales with it;
+    /// the critic keeps every row.
+    pub actor_batch_fraction: f64,
     /// Worker threads for one update (the batch is split across them).
     pub threads: usize,
     /// Arithmetic of the learner's matrix products: `f32` (the reference) or `bf16` (AMX:
@@ -141,6 +146,7 @@ impl Default for AgentConfig {
             clip_target: true,
             action_l2: 1.0,
             batch_size: 256,
+            actor_batch_fraction: 1.0,
             threads: 1,
             matmul: mlp::Matmul::F32,
             noise_eps: 0.2,
@@ -204,8 +210,17 @@ impl AgentConfig {
     /// counts them, without building the networks: what a launcher weighs against env stepping.
     pub fn update_flops(&self) -> u64 {
         let (actor, critic) = self.network_specs();
-        let b = self.batch_size;
-        crate::agent::update_flops_of(self, actor.forward_flops(b), critic.forward_flops(b))
+        let (b, m) = (self.batch_size, self.actor_rows());
+        crate::agent::update_flops_of(
+            self,
+            [actor.forward_flops(b), actor.forward_flops(m)],
+            [critic.forward_flops(b), critic.forward_flops(m)],
+        )
+    }
+
+    /// Rows the actor's loss is taken on: `actor_batch_fraction` of the batch, rounded.
+    pub fn actor_rows(&self) -> usize {
+        (self.batch_size as f64 * self.actor_batch_fraction).round() as usize
     }
 
     /// Checks the combinations that cannot work.
@@ -238,6 +253,23 @@ impl AgentConfig {
             return bad(format!(
                 "{} threads for a batch of {}",
                 self.threads, self.batch_size
+            ));
+        }
+        let f = self.actor_batch_fraction;
+        if !(f > 0.0 && f <= 1.0) {
+            return bad(format!("actor_batch_fraction = {f} must be in (0, 1]"));
+        }
+        if self.algo == Algo::Sac && f != 1.0 {
+            return bad(format!(
+                "actor_batch_fraction = {f}: SAC takes its actor loss on the whole batch (1)"
+            ));
+        }
+        if self.actor_rows() < self.threads {
+            return bad(format!(
+                "actor_batch_fraction = {f} leaves {} of {} rows for {} threads: at least one each",
+                self.actor_rows(),
+                self.batch_size,
+                self.threads
             ));
         }
         if !(0.0..=1.0).contains(&self.random_eps) || self.noise_eps < 0.0 {

@@ -5,14 +5,15 @@
 
 use crate::agent::Agent;
 use crate::common::{
-    action_grad, fill_sa, mse_grad, rows, target_bounds, Batch, Metrics, ShardStats,
+    action_grad, actor_share, fill_sa, mse_grad, rows, target_bounds, Batch, Metrics, ShardStats,
 };
 
 pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
     let cfg = &agent.cfg;
     let (b, s_dim, a_dim) = (cfg.batch_size, cfg.input_dim, cfg.action_dim);
+    let m = cfg.actor_rows();
     let (lo, hi) = target_bounds(cfg.gamma, cfg.clip_target);
-    let l2 = (2.0 * cfg.action_l2 / (b * a_dim) as f64) as f32;
+    let l2 = (2.0 * cfg.action_l2 / (m * a_dim) as f64) as f32;
     let nets = &agent.nets;
     let actor_target = nets.actor_target.as_ref().expect("DDPG has a target actor");
     let (actor, critic, critic_target) = (&nets.actor, &nets.critics[0], &nets.critic_targets[0]);
@@ -56,14 +57,16 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
                 None,
             );
 
-            // Actor: −mean Q(s, μ(s)) + action_l2 · mean(μ(s)²); dQ/da through the critic without its
-            // weight gradients.
+            // Actor: −mean Q(s, μ(s)) + action_l2 · mean(μ(s)²) over the shard's share of the m
+            // actor rows; dQ/da through the critic without its weight gradients.
+            let n = actor_share(&r, b, m);
+            let s = &s[..n * s_dim];
             let pi = actor.forward(s, n, &mut sh.actor);
             fill_sa(&mut sh.sa, s, pi, s_dim, a_dim, n);
             let sa = &sh.sa[..n * (s_dim + a_dim)];
             let q_pi = critic.forward(sa, n, &mut sh.critic[0]);
             let actor_q: f64 = q_pi.iter().map(|&q| -f64::from(q)).sum();
-            sh.d_q[1][..n].fill(-1.0 / b as f32);
+            sh.d_q[1][..n].fill(-1.0 / m as f32);
             critic.backward(
                 sa,
                 n,
@@ -110,7 +113,7 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>) -> Metrics {
     }
     Metrics {
         critic_loss: agent.stat(|s| s.critic_loss) / b as f64,
-        actor_loss: Some(agent.stat(|s| s.actor_loss) / b as f64),
+        actor_loss: Some(agent.stat(|s| s.actor_loss) / m as f64),
         q_mean: agent.stat(|s| s.q_sum) / b as f64,
         alpha: None,
     }

@@ -3,7 +3,8 @@
 
 use crate::agent::Agent;
 use crate::common::{
-    action_grad, fill_sa, mse_grad, rows, target_bounds, Batch, Metrics, ShardStats, UpdateNoise,
+    action_grad, actor_share, fill_sa, mse_grad, rows, target_bounds, Batch, Metrics, ShardStats,
+    UpdateNoise,
 };
 
 pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) -> Metrics {
@@ -78,20 +79,22 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
         .is_multiple_of(agent.cfg.td3.policy_delay as u64)
     {
         let cfg = &agent.cfg;
-        let l2 = (2.0 * cfg.action_l2 / (b * a_dim) as f64) as f32;
+        let m = cfg.actor_rows();
+        let l2 = (2.0 * cfg.action_l2 / (m * a_dim) as f64) as f32;
         let (actor, critic) = (&agent.nets.actor, &agent.nets.critics[0]);
         agent
             .threads
             .for_each_shard(b, &mut agent.shards, |_, r, sh| {
-                let n = r.len();
-                let s = rows(batch.obs, &r, s_dim);
-                // −mean Q1(s, μ(s)) + action_l2 · mean(μ(s)²).
+                // −mean Q1(s, μ(s)) + action_l2 · mean(μ(s)²) over the shard's share of the m
+                // actor rows.
+                let n = actor_share(&r, b, m);
+                let s = &rows(batch.obs, &r, s_dim)[..n * s_dim];
                 let pi = actor.forward(s, n, &mut sh.actor);
                 fill_sa(&mut sh.sa, s, pi, s_dim, a_dim, n);
                 let sa = &sh.sa[..n * (s_dim + a_dim)];
                 let q_pi = critic.forward(sa, n, &mut sh.critic[0]);
                 let actor_q: f64 = q_pi.iter().map(|&q| -f64::from(q)).sum();
-                sh.d_q[0][..n].fill(-1.0 / b as f32);
+                sh.d_q[0][..n].fill(-1.0 / m as f32);
                 critic.backward(
                     sa,
                     n,
@@ -120,7 +123,7 @@ pub(crate) fn update(agent: &mut Agent, batch: &Batch<'_>, noise: &UpdateNoise) 
             });
         agent.reduce_actor();
         agent.step_actor();
-        actor_loss = Some(agent.stat(|s| s.actor_loss) / b as f64);
+        actor_loss = Some(agent.stat(|s| s.actor_loss) / m as f64);
         // Targets move on the delayed schedule too (and no more often than target_update_every).
         if agent
             .updates

@@ -36,6 +36,9 @@ pub enum BenchCommand {
         /// Hidden widths; default: the study's (3 × 256, SAC 2 × 256).
         #[arg(long, value_delimiter = ',')]
         hidden: Option<Vec<usize>>,
+        /// Fraction of each batch the actor's loss takes (`agent.actor_batch_fraction`; DDPG, TD3).
+        #[arg(long, default_value_t = 1.0)]
+        actor_batch_fraction: f64,
         /// Timed updates per round.
         #[arg(long, default_value_t = 200)]
         updates: usize,
@@ -75,11 +78,22 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             threads,
             batch,
             hidden,
+            actor_batch_fraction,
             updates,
             rounds,
             torch,
             json,
-        } => learner(algo, threads, batch, hidden, updates, rounds, torch, json),
+        } => learner(
+            algo,
+            threads,
+            batch,
+            hidden,
+            actor_batch_fraction,
+            updates,
+            rounds,
+            torch,
+            json,
+        ),
         BenchCommand::Ingest(args) => crate::bench_ingest::run(args),
         BenchCommand::Solve(args) => crate::bench_solve::run(args),
     }
@@ -301,6 +315,7 @@ fn learner(
     threads: usize,
     batch: usize,
     hidden: Option<Vec<usize>>,
+    actor_batch_fraction: f64,
     updates: usize,
     rounds: usize,
     torch: Option<PathBuf>,
@@ -310,9 +325,14 @@ fn learner(
         updates > 0 && rounds > 0,
         "--updates and --rounds must be positive"
     );
+    anyhow::ensure!(
+        actor_batch_fraction == 1.0 || torch.is_none(),
+        "--actor-batch-fraction with --torch: the PyTorch update takes its actor loss on the whole batch"
+    );
     let mut cfg = AgentConfig::paper(algo);
     cfg.threads = threads;
     cfg.batch_size = batch;
+    cfg.actor_batch_fraction = actor_batch_fraction;
     cfg.target_update_every = 1;
     if let Some(h) = hidden {
         cfg.hidden = h;
@@ -388,6 +408,7 @@ fn learner(
         "threads": threads,
         "batch": batch,
         "hidden": cfg.hidden,
+        "actor_rows": cfg.actor_rows(),
         "ms_per_update": ms,
         "f32_kernel": kernel,
         "other_f32_kernel": other_ms.map(|_| other_kernel),
@@ -410,7 +431,12 @@ fn learner(
     if json {
         println!("{result}");
     } else {
-        println!("{algo} update, batch {batch}, hidden {:?}, {threads} thread(s), median of {rounds} rounds:", cfg.hidden);
+        let actor_rows = if cfg.actor_rows() == batch {
+            String::new()
+        } else {
+            format!(" (actor loss on {})", cfg.actor_rows())
+        };
+        println!("{algo} update, batch {batch}{actor_rows}, hidden {:?}, {threads} thread(s), median of {rounds} rounds:", cfg.hidden);
         println!(
             "  fetchrl            {ms:>7.2} ms  ({gflops:.0} GFLOP/s of {:.0} MFLOP; f32 products on {kernel})",
             agent.update_flops() as f64 / 1e6

@@ -24,6 +24,9 @@ pub enum DevCommand {
         updates: usize,
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// `agent.actor_batch_fraction`: the fraction of each batch the actor's loss takes.
+        #[arg(long, default_value_t = 1.0)]
+        actor_batch_fraction: f64,
         #[arg(long)]
         out: PathBuf,
     },
@@ -43,8 +46,9 @@ pub fn run(cmd: DevCommand) -> Result<()> {
             algo,
             updates,
             threads,
+            actor_batch_fraction,
             out,
-        } => dump(algo, updates, threads, out),
+        } => dump(algo, updates, threads, actor_batch_fraction, out),
         DevCommand::CheckpointLoop { run_dir, saves } => checkpoint_loop(&run_dir, saves),
     }
 }
@@ -102,12 +106,19 @@ fn net_tensors(nets: &Nets, prefix: &str) -> Vec<Tensor> {
     t
 }
 
-fn dump(algo: Algo, updates: usize, threads: usize, out: PathBuf) -> Result<()> {
+fn dump(
+    algo: Algo,
+    updates: usize,
+    threads: usize,
+    actor_batch_fraction: f64,
+    out: PathBuf,
+) -> Result<()> {
     let mut cfg = AgentConfig::baselines(algo);
     if algo == Algo::Sac {
         cfg.hidden = vec![256, 256];
     }
     cfg.threads = threads;
+    cfg.actor_batch_fraction = actor_batch_fraction;
     // Exercise every moving part within a few updates: targets every update, a lively α.
     cfg.target_update_every = 1;
     cfg.sac.autotune = true;

@@ -250,11 +250,16 @@ impl TrainConfig {
             // 113, 126, 119 against 127-147, 148-185, 91-170 (median 119 against 147.5); SAC
             // (1-step): 130, 114, 142 against seven runs' 162-188+, 112-174, 164-173 (median 130
             // against 173).
+            // DDPG's actor loss on half the batch: its update 1.35x cheaper, solved at 98, 99,
+            // 101, 109, 122 and 127+ where 27 runs of the whole batch took 84-142 (median 109).
             if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
                 replay.replay_k = 8;
                 if algo != Algo::Sac {
                     replay.n_step = 3;
+                }
+                if algo == Algo::Ddpg {
+                    agent.actor_batch_fraction = 0.5;
                 }
             }
         }
@@ -643,6 +648,21 @@ mod tests {
         assert_eq!(n_step(Preset::Fast, Task::Slide, Algo::Td3), 1);
         assert_eq!(n_step(Preset::Paper, Task::Push, Algo::Ddpg), 1);
         assert_eq!(n_step(Preset::Baselines, Task::Push, Algo::Td3), 1);
+        // The actor's loss on half the batch: the fast preset's, on Push with DDPG only.
+        let fraction = |p, t, a| TrainConfig::preset(p, t, a).agent.actor_batch_fraction;
+        assert_eq!(fraction(Preset::Fast, Task::Push, Algo::Ddpg), 0.5);
+        assert_eq!(fraction(Preset::Fast, Task::Push, Algo::Td3), 1.0);
+        assert_eq!(fraction(Preset::Fast, Task::PickAndPlace, Algo::Ddpg), 1.0);
+        assert_eq!(fraction(Preset::Paper, Task::Push, Algo::Ddpg), 1.0);
+        // A smaller batch keeps the fraction valid (a row count would pass the batch).
+        let small = TrainConfig::resolve(
+            Preset::Fast,
+            Task::Push,
+            Algo::Ddpg,
+            None,
+            &["agent.batch_size=256".to_string()],
+        );
+        assert_eq!(small.map(|c| c.agent.actor_rows()).ok(), Some(128));
         // 8 relabelled goals per real one: the fast preset's, on Push with DDPG and TD3 only.
         let replay_k = |p, t, a| TrainConfig::preset(p, t, a).replay.replay_k;
         assert_eq!(replay_k(Preset::Fast, Task::Push, Algo::Ddpg), 8);

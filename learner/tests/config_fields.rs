@@ -30,6 +30,7 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("agent.clip_target", Err("a boolean")),
     ("agent.action_l2", Ok("-1.0")),
     ("agent.batch_size", Ok("0")),
+    ("agent.actor_batch_fraction", Ok("0.0")),
     ("agent.threads", Ok("0")),
     ("agent.matmul", Ok("\"f16\"")),
     ("agent.noise_eps", Ok("-0.1")),

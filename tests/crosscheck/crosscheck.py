@@ -50,9 +50,13 @@ def rel(a, b):
     return float((a - b).abs().max()) / max(scale, 1e-12)
 
 
-def check(binary, algo, work):
-    path = work / f"{algo}.safetensors"
-    subprocess.run([binary, "dev", "dump-updates", "--algo", algo, "--out", str(path)], check=True)
+def check(binary, algo, work, actor_rows=None):
+    path = work / f"{algo}-{actor_rows}.safetensors"
+    # dump-updates' batch is 256 rows.
+    extra = [] if actor_rows is None else ["--actor-batch-fraction", repr(actor_rows / 256)]
+    subprocess.run([binary, "dev", "dump-updates", "--algo", algo, "--out", str(path)] + extra, check=True)
+    if actor_rows is not None:
+        algo = f"{algo} (actor loss on {actor_rows} rows)"
     t, meta = read_safetensors(path)
     cfg = json.loads(meta["config"])
     k_updates = int(meta["updates"])
@@ -95,9 +99,10 @@ def main():
     work.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     failures = []
-    algos = ("ddpg", "td3", "sac")
-    for algo in algos:
-        failures += check(binary, algo, work)
+    # 99 of 256 rows over 2 threads: shares of 49 and 50, uneven on purpose.
+    algos = (("ddpg", None), ("td3", None), ("sac", None), ("ddpg", 99), ("td3", 99))
+    for algo, actor_rows in algos:
+        failures += check(binary, algo, work, actor_rows)
     if failures:
         print("\n".join(["CROSS-CHECK FAILURES:"] + failures))
         print(f"crosscheck: {len(algos) - len({f.split(':')[0] for f in failures})} passed, "

@@ -54,6 +54,22 @@ class Agent:
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, betas=betas, eps=eps)
         self.updates = 0
 
+    def actor_rows(self, obs):
+        """The rows the actor's loss takes: m = round(b · actor_batch_fraction) of b rows over
+        `threads` shards, the first (cumulative, floored) b_i·m/b rows of each shard i — written out
+        here from the definition, not shared with fetchrl's code."""
+        b, threads = obs.shape[0], self.cfg["threads"]
+        m = math.floor(b * self.cfg["actor_batch_fraction"] + 0.5)
+        if m == b:
+            return obs
+        base, extra = divmod(b, threads)
+        idx, start = [], 0
+        for i in range(threads):
+            end = start + base + (1 if i < extra else 0)
+            idx += range(start, start + end * m // b - start * m // b)
+            start = end
+        return obs[torch.tensor(idx)]
+
     def bounds(self):
         g = self.cfg["gamma"]
         return (-1.0 / (1.0 - g), 0.0) if self.cfg["clip_target"] else (-math.inf, math.inf)
@@ -83,8 +99,9 @@ class Agent:
             y = (rew + disc * self.critic_targets[0](torch.cat([next_obs, a2], 1))).clamp(lo, hi)
         q = critic(torch.cat([obs, act], 1))
         critic_loss = (q - y).pow(2).mean()
-        pi = actor(obs)
-        actor_loss = -critic(torch.cat([obs, pi], 1)).mean() + cfg["action_l2"] * pi.pow(2).mean()
+        obs_a = self.actor_rows(obs)
+        pi = actor(obs_a)
+        actor_loss = -critic(torch.cat([obs_a, pi], 1)).mean() + cfg["action_l2"] * pi.pow(2).mean()
         # baselines: both gradients from the same (pre-update) critic, then both applied.
         self.actor_opt.zero_grad()
         self.critic_opts[0].zero_grad()
@@ -115,8 +132,9 @@ class Agent:
             y = (rew + disc * q2).clamp(lo, hi)
         self._critic_step(obs, act, y)
         if self.updates % t["policy_delay"] == 0:
-            pi = self.actor(obs)
-            actor_loss = -self.critics[0](torch.cat([obs, pi], 1)).mean() + cfg["action_l2"] * pi.pow(2).mean()
+            obs_a = self.actor_rows(obs)
+            pi = self.actor(obs_a)
+            actor_loss = -self.critics[0](torch.cat([obs_a, pi], 1)).mean() + cfg["action_l2"] * pi.pow(2).mean()
             self.actor_opt.zero_grad()
             actor_loss.backward(inputs=list(self.actor.parameters()))
             self.actor_opt.step()
