@@ -251,7 +251,7 @@ impl TrainConfig {
             // (1-step): 130, 114, 142 against seven runs' 162-188+, 112-174, 164-173 (median 130
             // against 173).
             // DDPG's actor loss on half the batch: its update 1.35x cheaper, solved at 98, 99,
-            // 101, 109, 122 and 127+ where 27 runs of the whole batch took 84-142 (median 109).
+            // 101, 109, 122, 132 where 27 runs of the whole batch took 84-142 (median 109).
             if task == Task::Push {
                 agent.hidden = vec![128, 128, 128];
                 replay.replay_k = 8;
