@@ -26,37 +26,41 @@ pub enum BenchCommand {
         grpc: bool,
     },
     /// Time learner updates (batch 256 by default) for one algorithm.
-    Learner {
-        #[arg(long, default_value = "ddpg")]
-        algo: Algo,
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-        #[arg(long, default_value_t = 256)]
-        batch: usize,
-        /// Hidden widths; default: the study's (3 × 256, SAC 2 × 256).
-        #[arg(long, value_delimiter = ',')]
-        hidden: Option<Vec<usize>>,
-        /// Fraction of each batch the actor's loss takes (`agent.actor_batch_fraction`; DDPG, TD3).
-        #[arg(long, default_value_t = 1.0)]
-        actor_batch_fraction: f64,
-        /// Timed updates per round.
-        #[arg(long, default_value_t = 200)]
-        updates: usize,
-        /// Interleaved rounds; medians are reported.
-        #[arg(long, default_value_t = 3)]
-        rounds: usize,
-        /// Also time the same update in PyTorch with this Python (eager, and fused Adam).
-        #[arg(long)]
-        torch: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
+    Learner(LearnerArgs),
     /// The learner's load ceiling: synthetic gRPC and shared-memory actors against a real
     /// learner on loopback (episodes/s stored, RSS, GetStatus latency, one stalled actor).
     Ingest(crate::bench_ingest::IngestArgs),
     /// Wall time to solved (100 test episodes of one epoch ≥ 0.9) per seed and median: each seed
     /// a fresh `fetchrl train`, stopped once solved.
     Solve(crate::bench_solve::SolveArgs),
+}
+
+/// `fetchrl bench learner`'s options.
+#[derive(clap::Args)]
+pub struct LearnerArgs {
+    #[arg(long, default_value = "ddpg")]
+    algo: Algo,
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    /// Hidden widths; default: the study's (3 × 256, SAC 2 × 256).
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
+    /// Fraction of each batch the actor's loss takes (`agent.actor_batch_fraction`; DDPG, TD3).
+    #[arg(long, default_value_t = 1.0)]
+    actor_batch_fraction: f64,
+    /// Timed updates per round.
+    #[arg(long, default_value_t = 200)]
+    updates: usize,
+    /// Interleaved rounds; medians are reported.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
+    /// Also time the same update in PyTorch with this Python (eager, and fused Adam).
+    #[arg(long)]
+    torch: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -73,27 +77,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 transport_bench(episodes, broadcasts, json)
             }
         }
-        BenchCommand::Learner {
-            algo,
-            threads,
-            batch,
-            hidden,
-            actor_batch_fraction,
-            updates,
-            rounds,
-            torch,
-            json,
-        } => learner(
-            algo,
-            threads,
-            batch,
-            hidden,
-            actor_batch_fraction,
-            updates,
-            rounds,
-            torch,
-            json,
-        ),
+        BenchCommand::Learner(args) => learner(args),
         BenchCommand::Ingest(args) => crate::bench_ingest::run(args),
         BenchCommand::Solve(args) => crate::bench_solve::run(args),
     }
@@ -309,18 +293,18 @@ fn torch_round(
     v["ms_per_update"].as_f64().context("ms_per_update missing")
 }
 
-#[allow(clippy::too_many_arguments)]
-fn learner(
-    algo: Algo,
-    threads: usize,
-    batch: usize,
-    hidden: Option<Vec<usize>>,
-    actor_batch_fraction: f64,
-    updates: usize,
-    rounds: usize,
-    torch: Option<PathBuf>,
-    json: bool,
-) -> Result<()> {
+fn learner(args: LearnerArgs) -> Result<()> {
+    let LearnerArgs {
+        algo,
+        threads,
+        batch,
+        hidden,
+        actor_batch_fraction,
+        updates,
+        rounds,
+        torch,
+        json,
+    } = args;
     anyhow::ensure!(
         updates > 0 && rounds > 0,
         "--updates and --rounds must be positive"
