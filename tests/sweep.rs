@@ -124,6 +124,15 @@ fn a_killed_sweep_resumes_and_skips_finished_cells() {
             })
             .collect();
         assert_eq!(epochs, vec![1, 2], "{cell}: every epoch once, in order");
+        // DDPG's cells are also tested with the target actor; SAC keeps none.
+        let target = std::fs::read_to_string(out.join(cell).join("eval-target.json"));
+        if cell.contains("-ddpg-") {
+            let t: serde_json::Value =
+                serde_json::from_str(&target.expect("eval-target.json")).expect("json");
+            assert_eq!((&t["policy"], &t["episodes"]), (&"target".into(), &5.into()), "{t}");
+        } else {
+            assert!(target.is_err(), "{cell}: SAC has no target actor to test");
+        }
     }
     // The finished cell was not trained again.
     assert_eq!(
@@ -140,6 +149,13 @@ fn a_killed_sweep_resumes_and_skips_finished_cells() {
         .map(|c| c["state"].as_str().expect("state"))
         .collect();
     assert_eq!(states, ["done"; 4], "{manifest}");
+    let with_target: Vec<bool> = manifest["cells"]
+        .as_array()
+        .expect("cells")
+        .iter()
+        .map(|c| c["target_success_rate"].is_f64())
+        .collect();
+    assert_eq!(with_target, [true, true, false, false], "{manifest}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

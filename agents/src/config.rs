@@ -12,6 +12,14 @@ pub enum Algo {
     Sac,
 }
 
+impl Algo {
+    /// Whether the algorithm keeps a target actor (a Polyak average of its actor) that a test
+    /// can act with: DDPG and TD3; SAC's targets are critics only.
+    pub fn has_target_actor(self) -> bool {
+        matches!(self, Algo::Ddpg | Algo::Td3)
+    }
+}
+
 impl std::str::FromStr for Algo {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {

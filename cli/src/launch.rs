@@ -170,6 +170,7 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
             (cfg, args.out.clone(), false)
         }
     };
+    crate::provenance::record_start(&run, resume)?;
     if args.until_solved && resume && crate::train_cmd::solved(&run) {
         eprintln!(
             "{} is solved already: {}",
@@ -200,9 +201,10 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
     ];
     let mut roles = spawn_roles(&run, &hex, &learner_flags, actors, args.envs_per_actor)?;
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, run {hex} → {} (logs in {})",
+        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, MuJoCo {}, fetchrl {}, run {hex} → {} (logs in {})",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads,
-        crate::train_cmd::products(cfg.agent.matmul), run.display(), logs.display()
+        crate::train_cmd::products(cfg.agent.matmul), mujoco::version_string(),
+        crate::provenance::COMMIT, run.display(), logs.display()
     );
 
     let ipc =

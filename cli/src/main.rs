@@ -13,6 +13,7 @@ mod env_cmd;
 mod launch;
 mod plot_cmd;
 mod profile_cmd;
+mod provenance;
 mod report_cmd;
 mod roles_cmd;
 mod status_cmd;
@@ -23,7 +24,7 @@ mod video;
 #[derive(Parser)]
 #[command(
     name = "fetchrl",
-    version,
+    version = provenance::VERSION,
     about = "Distributed off-policy RL for the MuJoCo Fetch tasks"
 )]
 struct Cli {
@@ -38,7 +39,8 @@ enum Command {
         #[command(subcommand)]
         command: env_cmd::EnvCommand,
     },
-    /// Train a policy (single process: env, replay and updates in this process).
+    /// Train a policy: learner, actors and evaluator as processes on this host (--single-process:
+    /// all in this one).
     Train(train_cmd::TrainArgs),
     /// The learner process of a distributed run (started by `train`, or by hand / compose).
     Learner(roles_cmd::LearnerArgs),

@@ -1,7 +1,8 @@
 //! `fetchrl sweep`: a grid of runs (task × algorithm × seed), one run directory per cell, each
 //! trained by a `fetchrl train` child process and then tested on deterministic episodes
-//! (`eval.json`). Resumable from the files alone: a cell with `eval.json` is done, one with a
-//! checkpoint resumes from it, one that failed is reported and the grid goes on.
+//! (`eval.json`; DDPG and TD3 also with the target actor, `eval-target.json`). Resumable from the
+//! files alone: a cell with its tests is done, one with a checkpoint resumes from it, one that
+//! failed is reported and the grid goes on.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -67,9 +68,15 @@ pub enum CellState {
     },
     /// Trained to its last epoch; the test episodes remain.
     Trained,
+    /// Tested (`eval.json`); the target actor's test episodes remain (DDPG, TD3).
+    Tested,
     Done {
         success_rate: f64,
         episodes: usize,
+        /// The target actor's success over as many episodes (DDPG, TD3; none for SAC, or for a
+        /// cell whose checkpoint is gone).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target_success_rate: Option<f64>,
     },
     Failed {
         error: String,
@@ -198,7 +205,15 @@ pub fn epochs_logged(run: &Path) -> usize {
 
 /// A cell's `eval.json`, when it has a valid one.
 pub fn read_eval(run: &Path) -> Option<(f64, usize)> {
-    let text = std::fs::read_to_string(run.join("eval.json")).ok()?;
+    read_eval_file(&run.join("eval.json"))
+}
+
+/// The target actor's test of a cell (`eval-target.json`).
+const TARGET_EVAL: &str = "eval-target.json";
+
+/// `success_rate` and `episodes` of an `eval`'s output.
+fn read_eval_file(path: &Path) -> Option<(f64, usize)> {
+    let text = std::fs::read_to_string(path).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     Some((
         v["success_rate"].as_f64()?,
@@ -208,15 +223,21 @@ pub fn read_eval(run: &Path) -> Option<(f64, usize)> {
 
 /// The state of a cell from its files: what a fresh sweep over the same directory finds. With
 /// `until_solved`, a run whose solve check passed is trained whatever its epoch.
-fn state_of(run: &Path, epochs: usize, until_solved: bool) -> CellState {
+fn state_of(run: &Path, algo: Algo, epochs: usize, until_solved: bool) -> CellState {
+    let checkpointed = learner::checkpoint::dir_of(run).join("state.json").exists();
     if let Some((success_rate, episodes)) = read_eval(run) {
+        let target = read_eval_file(&run.join(TARGET_EVAL)).map(|(s, _)| s);
+        if algo.has_target_actor() && target.is_none() && checkpointed {
+            return CellState::Tested;
+        }
         return CellState::Done {
             success_rate,
             episodes,
+            target_success_rate: target,
         };
     }
     let epochs_done = epochs_logged(run);
-    if !learner::checkpoint::dir_of(run).join("state.json").exists() {
+    if !checkpointed {
         return CellState::Pending;
     }
     if epochs_done >= epochs || (until_solved && crate::train_cmd::solved(run)) {
@@ -269,7 +290,7 @@ fn cell_from_files(
         .with_context(|| format!("the config of cell {name}"))?;
     let target = args.epochs.unwrap_or(cfg.epochs);
     let dir = args.out.join(&name);
-    let mut state = state_of(&dir, target, args.until_solved);
+    let mut state = state_of(&dir, algo, target, args.until_solved);
     if state != CellState::Pending {
         if let Some(error) = trained_otherwise(&dir, &cfg) {
             state = CellState::Failed { error };
@@ -298,6 +319,8 @@ struct Job {
 enum Stage {
     Train,
     Eval,
+    /// The target actor's test episodes (DDPG, TD3).
+    EvalTarget,
 }
 
 struct Sweep {
@@ -380,7 +403,10 @@ impl Sweep {
             !self.jobs.iter().any(|j| j.cell == i)
                 && matches!(
                     self.cells[i].state,
-                    CellState::Pending | CellState::Interrupted { .. } | CellState::Trained
+                    CellState::Pending
+                        | CellState::Interrupted { .. }
+                        | CellState::Trained
+                        | CellState::Tested
                 )
         })
     }
@@ -404,6 +430,17 @@ impl Sweep {
                 }
                 (eval, Stage::Eval)
             }
+            CellState::Tested => (
+                vec![
+                    "eval".into(),
+                    "--checkpoint".into(),
+                    dir.display().to_string(),
+                    "--episodes".into(),
+                    self.args.eval_episodes.to_string(),
+                    "--target".into(),
+                ],
+                Stage::EvalTarget,
+            ),
             CellState::Interrupted { .. } => (
                 vec![
                     "train".into(),
@@ -471,14 +508,27 @@ impl Sweep {
             cell.state = if status.success() {
                 match job.stage {
                     Stage::Train => {
-                        match state_of(&dir, self.targets[job.cell], self.args.until_solved) {
+                        let (algo, target) = (cell.algo, self.targets[job.cell]);
+                        match state_of(&dir, algo, target, self.args.until_solved) {
                             CellState::Trained => CellState::Trained,
                             s => CellState::Failed {
                                 error: format!("train exited cleanly but the cell is {s:?}"),
                             },
                         }
                     }
-                    Stage::Eval => finish_eval(&dir)?,
+                    Stage::Eval | Stage::EvalTarget => {
+                        let target = self.targets[job.cell];
+                        match finish_eval(&dir, &job.stage)? {
+                            Some(error) => CellState::Failed { error },
+                            None => match state_of(&dir, cell.algo, target, self.args.until_solved)
+                            {
+                                s @ (CellState::Tested | CellState::Done { .. }) => s,
+                                s => CellState::Failed {
+                                    error: format!("eval exited cleanly but the cell is {s:?}"),
+                                },
+                            },
+                        }
+                    }
                 }
             } else {
                 let log = dir.join(log_name(&job.stage));
@@ -494,11 +544,18 @@ impl Sweep {
             if let CellState::Failed { error } = &cell.state {
                 say(&self.bar, format!("sweep: {} failed: {error}", cell.name));
             }
-            if let CellState::Done { success_rate, .. } = &cell.state {
+            if let CellState::Done {
+                success_rate,
+                target_success_rate,
+                ..
+            } = &cell.state
+            {
+                let target = target_success_rate
+                    .map_or(String::new(), |t| format!(" (target actor {t:.2})"));
                 say(
                     &self.bar,
                     format!(
-                        "sweep: {} done: success {success_rate:.2} over {} test episodes, {:.1} min",
+                        "sweep: {} done: success {success_rate:.2}{target} over {} test episodes, {:.1} min",
                         cell.name,
                         self.args.eval_episodes,
                         cell.wall_s / 60.0
@@ -577,6 +634,15 @@ fn log_name(stage: &Stage) -> &'static str {
     match stage {
         Stage::Train => "sweep-train.log",
         Stage::Eval => "sweep-eval.log",
+        Stage::EvalTarget => "sweep-eval-target.log",
+    }
+}
+
+/// Where an eval stage's output lands once it parses, and where it is written until then.
+fn eval_file(stage: &Stage) -> &'static str {
+    match stage {
+        Stage::EvalTarget => TARGET_EVAL,
+        _ => "eval.json",
     }
 }
 
@@ -585,7 +651,7 @@ fn spawn_child(args: &[String], dir: &Path, stage: &Stage) -> Result<Child> {
     let log = dir.join(log_name(stage));
     let out_path = match stage {
         Stage::Train => dir.join("sweep-train.json"),
-        Stage::Eval => dir.join("eval.json.tmp"),
+        Stage::Eval | Stage::EvalTarget => dir.join(format!("{}.tmp", eval_file(stage))),
     };
     spawn_fetchrl(args, &out_path, &log)
 }
@@ -613,28 +679,22 @@ pub fn spawn_fetchrl(args: &[String], stdout: &Path, stderr: &Path) -> Result<Ch
         .with_context(|| format!("starting fetchrl {}", args.join(" ")))
 }
 
-/// Moves a finished eval's output into place once it parses.
-fn finish_eval(dir: &Path) -> Result<CellState> {
-    let tmp = dir.join("eval.json.tmp");
+/// Moves a finished eval's output into place once it holds a success rate and episode count;
+/// else the cell's error: what it printed.
+fn finish_eval(dir: &Path, stage: &Stage) -> Result<Option<String>> {
+    let name = eval_file(stage);
+    let tmp = dir.join(format!("{name}.tmp"));
     let text =
         std::fs::read_to_string(&tmp).with_context(|| format!("reading {}", tmp.display()))?;
     let line = text.lines().last().unwrap_or_default().to_string();
-    if serde_json::from_str::<serde_json::Value>(&line).is_err() {
-        return Ok(CellState::Failed {
-            error: format!("eval printed no JSON: {line:?}"),
-        });
-    }
     std::fs::write(&tmp, format!("{line}\n"))?;
-    std::fs::rename(&tmp, dir.join("eval.json"))?;
-    Ok(match read_eval(dir) {
-        Some((success_rate, episodes)) => CellState::Done {
-            success_rate,
-            episodes,
-        },
-        None => CellState::Failed {
-            error: "eval.json lacks success_rate or episodes".into(),
-        },
-    })
+    if read_eval_file(&tmp).is_none() {
+        return Ok(Some(format!(
+            "eval printed no success_rate and episodes for {name}: {line:?}"
+        )));
+    }
+    std::fs::rename(&tmp, dir.join(name))?;
+    Ok(None)
 }
 
 fn tail(path: &Path, lines: usize) -> String {
@@ -702,7 +762,11 @@ pub fn run(args: SweepArgs) -> Result<()> {
             CellState::Done {
                 success_rate,
                 episodes,
-            } => format!("success {success_rate:.2} over {episodes} test episodes"),
+                target_success_rate,
+            } => format!(
+                "success {success_rate:.2}{} over {episodes} test episodes",
+                target_success_rate.map_or(String::new(), |t| format!(", target actor {t:.2}"))
+            ),
             CellState::Failed { error } => format!("FAILED: {error}"),
             s => format!("{s:?}"),
         };
@@ -765,17 +829,59 @@ mod tests {
         ]);
         assert_eq!(epochs_logged(&solved), 3);
         assert_eq!(
-            state_of(&solved, 10, false),
+            state_of(&solved, Algo::Sac, 10, false),
             CellState::Interrupted { epochs_done: 3 }
         );
-        assert_eq!(state_of(&solved, 10, true), CellState::Trained);
+        assert_eq!(state_of(&solved, Algo::Sac, 10, true), CellState::Trained);
         assert_eq!(
-            state_of(&failed, 10, true),
+            state_of(&failed, Algo::Sac, 10, true),
             CellState::Interrupted { epochs_done: 2 }
         );
-        assert_eq!(state_of(&failed, 2, false), CellState::Trained);
+        assert_eq!(state_of(&failed, Algo::Sac, 2, false), CellState::Trained);
         for d in [failed, solved] {
             std::fs::remove_dir_all(d).unwrap();
         }
+    }
+
+    #[test]
+    fn a_tested_ddpg_cell_is_done_once_its_target_actor_is_tested_or_its_checkpoint_is_gone() {
+        // Four lines: a directory of its own beside the other test's (named by the line count).
+        let lines: Vec<String> = (1..=4).map(|e| epoch_line(e, None)).collect();
+        let dir = run_with(&lines);
+        let eval = |success: f64| format!(r#"{{"success_rate":{success},"episodes":100}}"#);
+        std::fs::write(dir.join("eval.json"), eval(0.8)).unwrap();
+        assert_eq!(state_of(&dir, Algo::Ddpg, 4, false), CellState::Tested);
+        let sac = state_of(&dir, Algo::Sac, 4, false);
+        assert!(
+            matches!(
+                sac,
+                CellState::Done {
+                    target_success_rate: None,
+                    ..
+                }
+            ),
+            "{sac:?}"
+        );
+        std::fs::write(dir.join(TARGET_EVAL), eval(0.7)).unwrap();
+        let done = CellState::Done {
+            success_rate: 0.8,
+            episodes: 100,
+            target_success_rate: Some(0.7),
+        };
+        assert_eq!(state_of(&dir, Algo::Td3, 4, false), done);
+        std::fs::remove_file(dir.join(TARGET_EVAL)).unwrap();
+        std::fs::remove_dir_all(learner::checkpoint::dir_of(&dir)).unwrap();
+        let kept = state_of(&dir, Algo::Ddpg, 4, false);
+        assert!(
+            matches!(
+                kept,
+                CellState::Done {
+                    target_success_rate: None,
+                    ..
+                }
+            ),
+            "{kept:?}"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }

@@ -126,6 +126,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
+    crate::provenance::record_start(&run, args.resume.is_some())?;
     let started = std::time::Instant::now();
     run_epochs(&mut trainer, &run, args.quiet, args.until_solved)?;
     summarise(&run, started.elapsed(), args.json)

@@ -106,7 +106,8 @@ pub fn version() -> i32 {
     unsafe { sys::mj_version() }
 }
 
-fn version_string() -> String {
+/// The linked library's version in words (`2.2.2`).
+pub fn version_string() -> String {
     // SAFETY: mj_versionString returns a pointer to a static NUL-terminated string.
     unsafe { CStr::from_ptr(sys::mj_versionString()) }
         .to_string_lossy()
