@@ -1,11 +1,12 @@
 //! The learner's gRPC face from separate processes: `fetchrl status` during a run, checkpoint and
-//! graceful stop, and the token check.
+//! graceful stop, a checkpoint asked for over gRPC that a killed learner continues from, and the
+//! token check.
 
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use fetchrl_tests::{fetchrl_bin, run_dir, write_config, Proc};
+use fetchrl_tests::{fetchrl_bin, free_port, learner_books, run_dir, write_config, Proc};
 
 const TINY: &[&str] = &[
     "episodes_per_epoch=6",
@@ -118,6 +119,198 @@ fn status_checkpoint_and_stop_from_another_process() {
         assert!(st.success(), "{name}: {}", p.output());
     }
     assert!(learner.output().contains("stop requested over gRPC"));
+}
+
+/// `checkpoint/state.json` of a run.
+fn checkpoint_state(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("checkpoint/state.json")).expect("state.json");
+    serde_json::from_str(&text).expect("state.json is JSON")
+}
+
+/// Waits (generously: a busy machine) until the run's status satisfies `pred`.
+fn wait_status(
+    dir: &Path,
+    what: &str,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(300);
+    loop {
+        let out = status(dir, &["--json"], None);
+        if out.status.success() {
+            let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+            if pred(&s) {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{what}: not reached; last status {s}"
+            );
+        } else {
+            assert!(
+                Instant::now() < deadline,
+                "{what}: no status: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Episodes the status says each actor stored, by id.
+fn actor_episodes(s: &serde_json::Value) -> Vec<(u64, u64)> {
+    let mut v: Vec<(u64, u64)> = s["actors"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|a| {
+            (
+                a["id"].as_u64().unwrap_or(0),
+                a["episodes"].as_u64().unwrap_or(0),
+            )
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+/// `fetchrl status --checkpoint` writes where each actor's sequence stood, as the periodic
+/// checkpoint does: a learner killed after it and started with `--continue` tells the resends of
+/// checkpointed episodes from new ones, counts what the kill lost, and its books per actor
+/// balance with the replay's count (nothing stored twice).
+#[test]
+fn a_checkpoint_asked_for_over_grpc_keeps_the_actors_marks_for_a_killed_learner() {
+    let dir = run_dir("grpc-checkpoint-marks");
+    let port = free_port();
+    let bind = format!("grpc.bind=127.0.0.1:{port}");
+    let mut sets: Vec<&str> = TINY
+        .iter()
+        .copied()
+        .filter(|s| !s.starts_with("grpc.bind"))
+        .collect();
+    // No periodic checkpoint before the end: the one this test reads is the one asked for.
+    sets.extend([bind.as_str(), "checkpoint_every=100000"]);
+    write_config(&dir, "reach", "ddpg", &sets);
+    let d = dir.to_str().unwrap();
+    let run_id = format!(
+        "{:016x}",
+        0x0c4e_c000_0000_0000u64 ^ u64::from(std::process::id())
+    );
+    let role = |name: &str, extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [name, "--run-dir", d, "--run-id", &run_id]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let spawn = |args: &[String], log: &str| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        Proc::spawn(&args, dir.join(log))
+    };
+    let learner_args = role("learner", &["--continue"]);
+    let addr = format!("http://127.0.0.1:{port}");
+    let mut learner = spawn(&learner_args, "learner-1.log");
+    let mut evaluator = spawn(&role("evaluator", &[]), "evaluator.log");
+    let mut shm_actor = spawn(&role("actor", &["--actor-id", "0"]), "actor-0.log");
+    let mut grpc_actor = spawn(
+        &role("actor", &["--actor-id", "1", "--learner", &addr]),
+        "actor-1.log",
+    );
+    wait_for_addr(&dir);
+    wait_status(&dir, "both actors delivering", |s| {
+        s["epoch"].as_u64().unwrap_or(0) >= 2
+            && actor_episodes(s).len() == 2
+            && actor_episodes(s).iter().all(|&(_, n)| n >= 6)
+    });
+
+    let ck = status(&dir, &["--checkpoint"], None);
+    assert!(
+        ck.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ck.stderr)
+    );
+    let state = checkpoint_state(&dir);
+    let marks = state["actors"].as_array().expect("actors");
+    assert_eq!(
+        marks.len(),
+        2,
+        "the checkpoint holds each actor's mark: {state}"
+    );
+    let marked: u64 = marks
+        .iter()
+        .map(|m| m["episodes"].as_u64().expect("episodes"))
+        .sum();
+    let at_checkpoint = state["counters"]["episodes"].as_u64().expect("episodes");
+    assert_eq!(
+        marked, at_checkpoint,
+        "the marks account for every stored episode: {state}"
+    );
+    assert!(
+        marks.iter().all(|m| m["next_sequence"].as_u64() > Some(0)),
+        "{state}"
+    );
+
+    // Episodes stored after the checkpoint die with the learner: the next life counts them lost.
+    wait_status(&dir, "episodes stored after the checkpoint", |s| {
+        s["episodes"].as_u64().unwrap_or(0) >= at_checkpoint + 12
+    });
+    learner.signal(libc::SIGKILL);
+    learner.wait_for(Duration::from_secs(30)).expect("killed");
+    let mut learner = spawn(&learner_args, "learner-2.log");
+    wait_status(
+        &dir,
+        "both actors delivering to the restarted learner",
+        |s| {
+            let now = actor_episodes(s);
+            s["state"] == "training"
+                && now.len() == 2
+                && now.iter().all(|&(id, n)| {
+                    let mark = marks.iter().find(|m| m["id"].as_u64() == Some(id));
+                    mark.and_then(|m| m["episodes"].as_u64())
+                        .is_some_and(|m| n >= m + 6)
+                })
+        },
+    );
+    let stop = status(&dir, &["--stop"], None);
+    assert!(
+        stop.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stop.stderr)
+    );
+    for (p, name) in [
+        (&mut learner, "learner"),
+        (&mut evaluator, "evaluator"),
+        (&mut shm_actor, "actor 0"),
+        (&mut grpc_actor, "actor 1"),
+    ] {
+        let st = p
+            .wait_for(Duration::from_secs(60))
+            .unwrap_or_else(|| panic!("{name} did not exit after Stop"));
+        assert!(st.success(), "{name}: {}", p.output());
+    }
+
+    let log = learner.output();
+    assert!(log.contains("resumed at epoch"), "{log}");
+    let books = learner_books(&log);
+    assert_eq!(books.len(), 2, "{log}");
+    for b in &books {
+        assert!(b.balances(), "{b:?}");
+        assert_eq!(b.rejected, 0, "{b:?}");
+    }
+    let lost: u64 = books.iter().map(|b| b.lost_in_restart).sum();
+    assert!(
+        lost > 0,
+        "the episodes stored after the checkpoint are counted lost: {books:?}"
+    );
+    // The stop's checkpoint: the replay holds each stored episode once, and the books say so.
+    let end = checkpoint_state(&dir);
+    let stored: u64 = books.iter().map(|b| b.stored).sum();
+    assert_eq!(
+        stored,
+        end["counters"]["episodes"].as_u64().expect("episodes"),
+        "books {books:?} against the final checkpoint {end}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

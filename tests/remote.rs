@@ -1,12 +1,11 @@
 //! Actors reaching the learner over gRPC: across real network namespaces (separate hosts with their
 //! own addresses), and through a learner crash and restart with nothing lost or stored twice.
 
-use std::net::TcpListener;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use fetchrl_tests::{fetchrl_bin, metrics, run_dir, write_config, Proc};
+use fetchrl_tests::{fetchrl_bin, free_port, metrics, run_dir, write_config, Proc};
 
 const TINY: &[&str] = &[
     "episodes_per_epoch=6",
@@ -17,14 +16,6 @@ const TINY: &[&str] = &[
     "agent.threads=1",
     "checkpoint_every=1",
 ];
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn status_json(addr: &str, token: Option<&str>) -> Option<serde_json::Value> {
     let mut cmd = Command::new(fetchrl_bin());

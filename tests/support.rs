@@ -30,6 +30,15 @@ pub fn fetchrl_bin() -> PathBuf {
     );
 }
 
+/// A loopback port free when asked (a learner that must keep its address across restarts
+/// binds it; port 0 would move).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
 /// A fresh run directory under the system temp dir.
 pub fn run_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fetchrl-it-{name}-{}", std::process::id()));
@@ -203,4 +212,51 @@ pub fn weights_at_exit(log: &str) -> Option<(u64, u64)> {
         .parse()
         .ok()?;
     Some((version, older))
+}
+
+/// One actor's line of the learner's books at exit (`learner: actor N over T: S sequence numbers:
+/// A stored, R rejected, G lost in gaps, L lost in a learner restart; D resent duplicates`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorBooks {
+    /// `actor N over T`.
+    pub actor: String,
+    pub sequences: u64,
+    pub stored: u64,
+    pub rejected: u64,
+    pub gaps: u64,
+    pub lost_in_restart: u64,
+    pub duplicates: u64,
+}
+
+impl ActorBooks {
+    /// Every sequence number is stored, refused, lost in a gap or lost in a restart.
+    pub fn balances(&self) -> bool {
+        self.sequences == self.stored + self.rejected + self.gaps + self.lost_in_restart
+    }
+}
+
+/// The learner's books at exit, one entry per actor, from its log.
+pub fn learner_books(log: &str) -> Vec<ActorBooks> {
+    log.lines()
+        .filter_map(|l| {
+            let (head, counts) = l.split_once(" sequence numbers: ")?;
+            let (actor, sequences) = head.strip_prefix("learner: ")?.rsplit_once(": ")?;
+            let n: Vec<u64> = counts
+                .split(|c: char| !c.is_ascii_digit())
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            let [stored, rejected, gaps, lost_in_restart, duplicates] = *n.get(..5)? else {
+                return None;
+            };
+            Some(ActorBooks {
+                actor: actor.to_string(),
+                sequences: sequences.parse().ok()?,
+                stored,
+                rejected,
+                gaps,
+                lost_in_restart,
+                duplicates,
+            })
+        })
+        .collect()
 }

@@ -129,7 +129,11 @@ fn a_killed_sweep_resumes_and_skips_finished_cells() {
         if cell.contains("-ddpg-") {
             let t: serde_json::Value =
                 serde_json::from_str(&target.expect("eval-target.json")).expect("json");
-            assert_eq!((&t["policy"], &t["episodes"]), (&"target".into(), &5.into()), "{t}");
+            assert_eq!(
+                (&t["policy"], &t["episodes"]),
+                (&"target".into(), &5.into()),
+                "{t}"
+            );
         } else {
             assert!(target.is_err(), "{cell}: SAC has no target actor to test");
         }

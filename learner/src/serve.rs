@@ -90,16 +90,19 @@ pub struct LearnerTimes {
     pub total: Duration,
 }
 
-/// Saves a checkpoint. A failure (a full disk) leaves the previous one intact: it is said and
-/// counted, and training goes on; the next checkpoint tries again.
+/// Saves a checkpoint: the one way a serving learner writes one (periodic, on stop, asked for
+/// over gRPC), always with where each actor's sequence stands. A failure (a full disk) leaves the
+/// previous one intact: it is said and counted, and training goes on; the next checkpoint tries
+/// again. The error is returned for a caller that must answer with it.
 pub(crate) fn save_checkpoint(
     core: &LearnerCore,
     run_dir: &Path,
     actors: &[checkpoint::ActorMark],
     report: &mut ServeReport,
-) {
+) -> Result<(), Error> {
     let epoch = core.counters().epoch;
-    match checkpoint::save_with_actors(core, run_dir, actors) {
+    let saved = checkpoint::save_with_actors(core, run_dir, actors);
+    match &saved {
         Ok(()) => {
             report.last_checkpoint_epoch = Some(epoch);
             report.last_checkpoint_failed = false;
@@ -114,6 +117,7 @@ pub(crate) fn save_checkpoint(
             eprintln!("learner: checkpoint at epoch {epoch} failed: {e}; {kept}; training goes on");
         }
     }
+    saved
 }
 
 pub(crate) fn weights_record(

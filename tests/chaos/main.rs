@@ -1,7 +1,9 @@
 //! The chaos soak: a Reach run with three actors (two over iceoryx2, one over gRPC), an evaluator
 //! and a learner, where a seeded schedule every few seconds SIGKILLs (then restarts) or
-//! SIGSTOPs (then continues) one of them, the learner restarting with `--continue`. Afterwards it
-//! checks the run from the processes' own counters and files, against the same run without faults.
+//! SIGSTOPs (then continues) one of them, the learner restarting with `--continue`, or asks the
+//! learner over gRPC for its status and a checkpoint (`fetchrl status --checkpoint`), so restarts
+//! come from every checkpoint path. Afterwards it checks the run from the processes' own counters
+//! and files, against the same run without faults.
 //!
 //! `fetchrl-chaos --minutes M --seed S [--out DIR]` (or `scripts/chaos.sh`); exit status 1 names
 //! every check that failed. The figures go to DIR/summary.json.
@@ -9,7 +11,9 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fetchrl_tests::{metrics, weights_at_exit, write_config, Proc};
+use fetchrl_tests::{
+    free_port, learner_books, metrics, weights_at_exit, write_config, ActorBooks, Proc,
+};
 
 /// Fault-free epochs per soak minute: the chaos run is sized so faults land throughout it.
 const EPOCHS_PER_MINUTE: f64 = 45.0;
@@ -21,7 +25,8 @@ const SETS: &[&str] = &[
     "agent.batch_size=64",
     "agent.hidden=[64, 64]",
     "agent.threads=1",
-    "checkpoint_every=1",
+    // Every third epoch: a restart often comes back from a checkpoint asked for over gRPC.
+    "checkpoint_every=3",
 ];
 /// Roles by index: what a fault picks from.
 const ROLES: [&str; 5] = ["learner", "evaluator", "actor-0", "actor-1", "actor-2"];
@@ -159,13 +164,6 @@ struct Outcome {
     figures: serde_json::Value,
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free loopback port")
-}
-
 fn roles(dir: &Path, run_hex: &str, port: u16) -> Vec<Role> {
     let d = dir.display().to_string();
     let base = |role: &str| {
@@ -266,23 +264,40 @@ fn ipc_left(marker: &Path) -> Vec<String> {
     left
 }
 
-/// The learner's books at exit: (actor line, sequences, stored, rejected, gaps, restart losses,
-/// duplicates) from `learner: actor N over T: S sequence numbers: A stored, R rejected, ...`.
-fn books(log: &str) -> Vec<(String, [u64; 6])> {
-    log.lines()
-        .filter_map(|l| {
-            let (head, counts) = l.split_once(" sequence numbers: ")?;
-            let (who, sequences) = head.strip_prefix("learner: ")?.rsplit_once(": ")?;
-            let mut n = [0u64; 6];
-            n[0] = sequences.parse().ok()?;
-            let rest: Vec<u64> = counts
-                .split(|c: char| !c.is_ascii_digit())
-                .filter_map(|x| x.parse().ok())
-                .collect();
-            n[1..].copy_from_slice(rest.get(..5)?);
-            Some((who.to_string(), n))
-        })
-        .collect()
+/// What asking the learner over gRPC came to.
+enum Asked {
+    /// The status named this run and the checkpoint was written.
+    Checkpointed,
+    /// No answer in time, or a refusal (the learner between lives): counted, not a failure.
+    Unanswered,
+    /// An answer that is wrong: a failure of the run.
+    Wrong(String),
+}
+
+/// `fetchrl status --json`, then `fetchrl status --checkpoint`, each given `limit` to answer.
+fn ask_learner(dir: &Path, logs: &Path, run_hex: &str, n: u32, limit: Duration) -> Asked {
+    let d = dir.display().to_string();
+    let call = |what: &str, flag: &str| {
+        let log = logs.join(format!("status-{n}-{what}.log"));
+        let mut p = Proc::spawn(&["status", "--run-dir", &d, flag], log);
+        let answered = p.wait_for(limit).is_some_and(|s| s.success());
+        (answered, p.output())
+    };
+    let (answered, out) = call("json", "--json");
+    if !answered {
+        return Asked::Unanswered;
+    }
+    // The log holds stderr too: the JSON object is the last line.
+    let json = out.lines().last().unwrap_or_default();
+    match serde_json::from_str::<serde_json::Value>(json) {
+        Ok(s) if s["run_id"] == run_hex => {}
+        Ok(s) => return Asked::Wrong(format!("status names run {}, not {run_hex}", s["run_id"])),
+        Err(e) => return Asked::Wrong(format!("status --json printed no JSON ({e}): {out}")),
+    }
+    match call("checkpoint", "--checkpoint") {
+        (true, _) => Asked::Checkpointed,
+        _ => Asked::Unanswered,
+    }
 }
 
 fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) -> Outcome {
@@ -315,6 +330,9 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
         started + Duration::from_secs(600) + planned.max(fault_window.unwrap_or_default()) * 4;
     let mut next_fault = started + Duration::from_secs(3);
     let mut faults = serde_json::Map::new();
+    // The learner asked over gRPC (status, then a checkpoint): not faults, counted apart.
+    let mut asked = serde_json::Map::new();
+    let (mut asks, mut wrong_answers) = (0u32, Vec::<String>::new());
     let mut last_fault_time = Duration::ZERO;
     // The leftover check below looks at files with this soak's prefix only: it is vacuous unless
     // the processes really name their files with it, so that is checked once they run.
@@ -357,7 +375,27 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
             last_fault_time = now - started;
         }
         if faulting && now >= next_fault && !run_over {
-            let r = &mut roles[rng.below(ROLES.len())];
+            // One pick in six asks the learner instead of faulting a role.
+            let pick = rng.below(ROLES.len() + 1);
+            if pick == ROLES.len() {
+                if roles[0].pending == Pending::None && roles[0].proc.is_some() {
+                    asks += 1;
+                    let key = match ask_learner(dir, &logs, &run_hex, asks, Duration::from_secs(30))
+                    {
+                        Asked::Checkpointed => "checkpoint over gRPC",
+                        Asked::Unanswered => "gRPC ask unanswered",
+                        Asked::Wrong(e) => {
+                            wrong_answers.push(e);
+                            "gRPC ask answered wrongly"
+                        }
+                    };
+                    let n = asked.get(key).and_then(|v| v.as_u64()).unwrap_or(0);
+                    asked.insert(key.into(), (n + 1).into());
+                }
+                next_fault = now + Duration::from_secs_f64(rng.uniform(1.0, 4.0));
+                continue;
+            }
+            let r = &mut roles[pick];
             if r.pending == Pending::None && r.proc.is_some() {
                 let kill = rng.below(2) == 0;
                 let what = if kill { "kill" } else { "stop" };
@@ -382,7 +420,7 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
         std::thread::sleep(Duration::from_millis(50));
     }
     let wall_s = started.elapsed().as_secs_f64();
-    let mut failures = Vec::new();
+    let mut failures = wrong_answers;
     if !saw_own_files {
         failures.push(format!(
             "no iceoryx2 file named with this soak's prefix {} while it ran",
@@ -411,6 +449,7 @@ fn soak(dir: &Path, epochs: usize, seed: u64, fault_window: Option<Duration>) ->
     let success = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
     let mut figures = figures(dir, &roles, faults, wall_s, success);
     figures["faults_over_s"] = last_fault_time.as_secs_f64().into();
+    figures["grpc_asks"] = asked.into();
     Outcome {
         epochs: m.len(),
         wall_s,
@@ -436,14 +475,14 @@ fn check_run(dir: &Path, epochs: usize, roles: &[Role], marker: &Path, failures:
         .ended
         .last()
         .map(|(l, _)| std::fs::read_to_string(l).unwrap_or_default());
-    let books = books(learner_log.as_deref().unwrap_or(""));
+    let books = learner_books(learner_log.as_deref().unwrap_or(""));
     if books.len() != 3 {
         failures.push(format!(
             "the learner's exit books list {} actors, not 3",
             books.len()
         ));
     }
-    let stored: u64 = books.iter().map(|(_, n)| n[1]).sum();
+    let stored: u64 = books.iter().map(|b| b.stored).sum();
     let final_episodes = metrics(dir)
         .last()
         .and_then(|l| l["episodes"].as_u64())
@@ -453,15 +492,17 @@ fn check_run(dir: &Path, epochs: usize, roles: &[Role], marker: &Path, failures:
             "actors' stored episodes sum to {stored}, the run stored {final_episodes}"
         ));
     }
-    for (who, [sequences, stored, rejected, gaps, lost, _dups]) in &books {
-        if *sequences != stored + rejected + gaps + lost {
+    for b in &books {
+        if !b.balances() {
             failures.push(format!(
-                "{who}: {sequences} sequence numbers ≠ {stored} stored + {rejected} rejected + {gaps} in gaps + {lost} lost in restarts"
+                "{}: {} sequence numbers ≠ {} stored + {} rejected + {} in gaps + {} lost in restarts",
+                b.actor, b.sequences, b.stored, b.rejected, b.gaps, b.lost_in_restart
             ));
         }
-        if *rejected != 0 {
+        if b.rejected != 0 {
             failures.push(format!(
-                "{who}: {rejected} episodes rejected (nothing here is malformed)"
+                "{}: {} episodes rejected (nothing here is malformed)",
+                b.actor, b.rejected
             ));
         }
     }
@@ -496,8 +537,8 @@ fn figures(
         .ended
         .last()
         .map(|(l, _)| std::fs::read_to_string(l).unwrap_or_default());
-    let books = books(learner_log.as_deref().unwrap_or(""));
-    let sum = |i: usize| books.iter().map(|(_, n)| n[i]).sum::<u64>();
+    let books = learner_books(learner_log.as_deref().unwrap_or(""));
+    let sum = |field: fn(&ActorBooks) -> u64| books.iter().map(field).sum::<u64>();
     let sent: u64 = roles
         .iter()
         .skip(2)
@@ -510,11 +551,11 @@ fn figures(
         "final_success_last_3_epochs": success,
         "faults": faults,
         "faults_injected": faults.values().filter_map(|v| v.as_u64()).sum::<u64>(),
-        "episode_sequence_numbers": sum(0),
-        "episodes_stored": sum(1),
-        "episodes_lost_in_gaps": sum(3),
-        "episodes_lost_in_learner_restarts": sum(4),
-        "episodes_resent_as_duplicates": sum(5),
+        "episode_sequence_numbers": sum(|b| b.sequences),
+        "episodes_stored": sum(|b| b.stored),
+        "episodes_lost_in_gaps": sum(|b| b.gaps),
+        "episodes_lost_in_learner_restarts": sum(|b| b.lost_in_restart),
+        "episodes_resent_as_duplicates": sum(|b| b.duplicates),
         "episodes_sent_by_lives_that_ended_on_their_own": sent,
         "lives": roles.iter().map(|r| (r.name.to_string(), r.lives.into())).collect::<serde_json::Map<_, _>>(),
     })

@@ -154,10 +154,11 @@ impl<'o> LearnerState<'o> {
         self.weights_tx.publish(&self.bytes).map_err(transport_err)
     }
 
-    /// Saves a checkpoint with where each actor's episode sequence stands (failures are counted).
-    fn checkpoint(&mut self) {
+    /// Saves a checkpoint with where each actor's episode sequence stands (failures are said and
+    /// counted; the error is returned for a caller that answers with it).
+    fn checkpoint(&mut self) -> Result<(), Error> {
         let marks: Vec<_> = self.actors.iter().map(ActorSeen::mark).collect();
-        save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report);
+        save_checkpoint(&self.core, &self.opts.run_dir, &marks, &mut self.report)
     }
 
     /// A new version of the weights, published.
@@ -299,7 +300,7 @@ impl<'o> LearnerState<'o> {
         }
         self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
-            self.checkpoint();
+            let _ = self.checkpoint(); // A failure is said and counted; training goes on.
         }
         Ok(done)
     }
@@ -356,13 +357,15 @@ impl<'o> LearnerState<'o> {
     }
 
     fn obey_control(&mut self) {
-        let Some((server, control)) = &self.grpc else {
+        let Some((_, control)) = &self.grpc else {
             return;
         };
-        while let Ok(c) = control.try_recv() {
+        let asked: Vec<grpc::Control> = control.try_iter().collect();
+        for c in asked {
             match c {
                 grpc::Control::Save(reply) => {
-                    let r = checkpoint::save(&self.core, &self.opts.run_dir)
+                    let r = self
+                        .checkpoint()
                         .map(|()| grpc::pb::SaveCheckpointReply {
                             path: checkpoint::dir_of(&self.opts.run_dir).display().to_string(),
                             epoch: self.core.counters().epoch as u32,
@@ -374,7 +377,9 @@ impl<'o> LearnerState<'o> {
                 grpc::Control::Stop => {
                     eprintln!("learner: stop requested over gRPC");
                     self.stopping = true;
-                    server.update(|s| s.state = grpc::pb::RunState::Stopping as i32);
+                    if let Some((server, _)) = &self.grpc {
+                        server.update(|s| s.state = grpc::pb::RunState::Stopping as i32);
+                    }
                 }
             }
         }
@@ -408,7 +413,7 @@ impl<'o> LearnerState<'o> {
         self.broadcast(true)?;
         self.core.counters_mut().wall_s = self.wall_s();
         if self.core.counters().episodes > 0 {
-            self.checkpoint();
+            let _ = self.checkpoint(); // Said and counted; the stop goes on.
         }
         Ok(())
     }
