@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Sets up everything the tests need and runs all of them: unit and integration tests (cargo), then
+# Sets up everything the tests need and runs all of them: formatting and lints (cargo fmt --check,
+# clippy -D warnings), unit and integration tests (cargo), then
 # the conformance run against gymnasium-robotics, the update cross-check against PyTorch, a
 # 2-minute chaos soak, the readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics,
 # a GIF decoder), and the compose deployment on this host's Docker Engine and the stack on a
@@ -9,6 +10,22 @@ set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 scripts/setup.sh --test
+# Formatting and lints first: they fail in seconds where the suites take minutes.
+for tool in rustfmt clippy; do
+  if ! cargo "${tool/rustfmt/fmt}" --version > /dev/null 2>&1; then
+    rustup component add "$tool" > /dev/null 2>&1 || true
+  fi
+done
+if cargo fmt --version > /dev/null 2>&1; then
+  cargo fmt --all --check
+else
+  echo "test: cargo fmt is not installed and rustup could not add it: formatting not checked"
+fi
+if cargo clippy --version > /dev/null 2>&1; then
+  cargo clippy --release --locked --workspace --all-targets -- -D warnings
+else
+  echo "test: cargo clippy is not installed and rustup could not add it: lints not checked"
+fi
 cargo build --release --locked
 cargo test --workspace --release --locked
 tests/conformance/run.sh
