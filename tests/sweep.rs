@@ -175,8 +175,9 @@ fn a_cell_that_fails_is_reported_and_the_grid_goes_on() {
     let earlier_cell = serde_json::json!({"name": "push-td3-s0", "task": "push", "algo": "td3",
         "seed": 0, "state": "done", "success_rate": 1.0, "episodes": 100, "wall_s": 1.0});
     let earlier_command = serde_json::json!(["fetchrl", "sweep", "--tasks", "push"]);
-    let earlier = serde_json::json!({"command": earlier_command, "cells": [earlier_cell,
-        {"name": "reach-ddpg-s0", "state": "pending", "wall_s": 0.0}]});
+    let earlier = serde_json::json!({"command": earlier_command, "preset": "fast",
+        "epochs": null, "overrides": [], "cells": [earlier_cell, {"name": "reach-ddpg-s0",
+        "task": "reach", "algo": "ddpg", "seed": 0, "state": "pending", "wall_s": 0.0}]});
     std::fs::write(out.join("sweep.json"), earlier.to_string()).expect("write");
     let mut args: Vec<&str> = GRID.to_vec();
     args[4] = "ddpg"; // two cells: s0 and the broken s1

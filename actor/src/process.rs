@@ -65,6 +65,23 @@ pub struct ActorReport {
     pub times: ActorTimes,
 }
 
+impl ActorReport {
+    /// This life's line of the run's profile, phase by phase (`process`: `actor-N`).
+    pub fn life(&self, process: &str) -> run_dir::profile::Life {
+        let t = &self.times;
+        run_dir::profile::Life::new(
+            process,
+            (self.first_epoch as usize, self.last_epoch as usize),
+            t.total,
+        )
+        .phase("waiting for the first weights", t.first_weights)
+        .phase("env stepping (MuJoCo)", t.episodes.stepping)
+        .phase("inference (policy forward passes)", t.episodes.inference)
+        .phase("sending episodes (queue waits included)", t.sending)
+        .phase("taking up new weights", t.weights)
+    }
+}
+
 /// Where an actor's time went over its life (`fetchrl profile`).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ActorTimes {

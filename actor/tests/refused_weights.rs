@@ -35,8 +35,8 @@ impl ActorLink for ScriptedLink {
     fn throttled_ms(&self) -> u64 {
         0
     }
-    fn name(&self) -> &'static str {
-        "scripted"
+    fn kind(&self) -> transport::TransportKind {
+        transport::TransportKind::Iceoryx2
     }
 }
 

@@ -32,7 +32,7 @@ pub enum BenchCommand {
     Ingest(crate::bench_ingest::IngestArgs),
     /// Wall time to solved (100 test episodes of one epoch ≥ 0.9) per seed and median: each seed
     /// a fresh `fetchrl train`, stopped once solved.
-    Solve(crate::bench_solve::SolveArgs),
+    Solve(study::solve::SolveArgs),
 }
 
 /// `fetchrl bench learner`'s options.
@@ -79,7 +79,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         }
         BenchCommand::Learner(args) => learner(args),
         BenchCommand::Ingest(args) => crate::bench_ingest::run(args),
-        BenchCommand::Solve(args) => crate::bench_solve::run(args),
+        BenchCommand::Solve(args) => study::solve::run(args, &crate::fetchrl_exe()?),
     }
 }
 

@@ -75,7 +75,7 @@ fn checkpoint_loop(run: &std::path::Path, saves: usize) -> Result<()> {
     for i in 1..=saves {
         // The epoch counter tells the saves apart.
         t.core_mut().counters_mut().epoch = i;
-        learner::checkpoint::save(t.core(), run)?;
+        learner::checkpoint::save(t.core(), run, &[])?;
         println!("saved {i}");
     }
     Ok(())

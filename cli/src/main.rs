@@ -7,24 +7,17 @@ use clap::{Parser, Subcommand};
 
 mod bench_cmd;
 mod bench_ingest;
-mod bench_solve;
 mod dev_cmd;
 mod env_cmd;
 mod launch;
-mod plot_cmd;
-mod profile_cmd;
-mod provenance;
-mod report_cmd;
 mod roles_cmd;
 mod status_cmd;
-mod sweep_cmd;
 mod train_cmd;
-mod video;
 
 #[derive(Parser)]
 #[command(
     name = "fetchrl",
-    version = provenance::VERSION,
+    version = run_dir::starts::VERSION,
     about = "Distributed off-policy RL for the MuJoCo Fetch tasks"
 )]
 struct Cli {
@@ -53,13 +46,13 @@ enum Command {
     /// Deterministic success rate of a checkpointed policy.
     Eval(train_cmd::EvalArgs),
     /// Learning curves of runs (their metrics.jsonl) as an SVG.
-    Plot(plot_cmd::PlotArgs),
+    Plot(study::plot::PlotArgs),
     /// A grid of runs (tasks × algorithms × seeds), resumable, each cell tested at the end.
-    Sweep(sweep_cmd::SweepArgs),
+    Sweep(study::sweep::SweepArgs),
     /// The study's figures and tables from runs (a sweep's directory), beside the study's numbers.
-    Report(report_cmd::ReportArgs),
+    Report(study::report::ReportArgs),
     /// Where a finished run's time went: seconds per epoch of each process's phases.
-    Profile(profile_cmd::ProfileArgs),
+    Profile(study::profile::ProfileArgs),
     /// Benchmarks of the learning engine.
     Bench {
         #[command(subcommand)]
@@ -76,6 +69,12 @@ enum Command {
 /// Exit code for input the user can fix (bad scenario file, bad arguments).
 pub const EXIT_BAD_INPUT: u8 = 2;
 
+/// This binary: the runs it starts (roles, a sweep's cells, a bench's seeds) are its own.
+pub fn fetchrl_exe() -> anyhow::Result<std::path::PathBuf> {
+    use anyhow::Context;
+    std::env::current_exe().context("locating the fetchrl binary")
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -83,10 +82,10 @@ fn main() -> ExitCode {
         Command::Bench { command } => bench_cmd::run(command),
         Command::Train(args) => train_cmd::train(args),
         Command::Eval(args) => train_cmd::eval(args),
-        Command::Plot(args) => plot_cmd::run(args),
-        Command::Sweep(args) => sweep_cmd::run(args),
-        Command::Report(args) => report_cmd::run(args),
-        Command::Profile(args) => profile_cmd::run(args),
+        Command::Plot(args) => study::plot::run(args),
+        Command::Sweep(args) => fetchrl_exe().and_then(|exe| study::sweep::run(args, &exe)),
+        Command::Report(args) => study::report::run(args),
+        Command::Profile(args) => study::profile::run(args),
         Command::Learner(args) => roles_cmd::learner(args),
         Command::Status(args) => status_cmd::run(args),
         Command::Actor(args) => roles_cmd::actor(args),

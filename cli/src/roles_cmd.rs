@@ -2,8 +2,6 @@
 //! run's resolved `config.toml` from the run directory, so they agree on every size.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -29,16 +27,9 @@ pub struct RunArgs {
 
 impl RunArgs {
     pub fn load(&self) -> Result<(TrainConfig, u64)> {
-        let path = self.run_dir.join("config.toml");
         // A learner started beside us (compose, Kubernetes) may still be writing the config.
-        let deadline = std::time::Instant::now() + Duration::from_secs(self.wait_config_s);
-        while !path.exists() && std::time::Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(200));
-        }
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let cfg =
-            TrainConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
+        let wait = Duration::from_secs(self.wait_config_s);
+        let (text, cfg) = run_dir::config::read_text_waiting(&self.run_dir, wait)?;
         let run_id = match &self.run_id {
             Some(hex) => u64::from_str_radix(hex.trim_start_matches("0x"), 16)
                 .with_context(|| format!("--run-id {hex:?} is not hexadecimal"))?,
@@ -117,33 +108,20 @@ fn default_actor_id() -> u32 {
     h | 0x8000_0000
 }
 
-/// SIGTERM and SIGINT set the returned flag; the roles check it between steps.
-pub fn shutdown_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, flag.clone()).context("installing signal handlers")?;
-    }
-    Ok(flag)
-}
-
 pub fn learner(args: LearnerArgs) -> Result<()> {
     let dir = &args.run.run_dir;
-    let has_checkpoint = checkpoint::dir_of(dir).join("state.json").exists();
-    let resume = args.resume || (args.continue_run && has_checkpoint);
+    let resume = args.resume || (args.continue_run && checkpoint::exists(dir));
     if resume {
         // The run's config.toml stays as it is (`train --resume --epochs N` extends it there);
         // only a lost one is recovered from the checkpoint.
-        let path = dir.join("config.toml");
-        if !path.exists() {
-            let cfg = checkpoint::load_config(dir)?;
-            cfg.write(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
+        if !run_dir::config::path(dir).exists() {
+            run_dir::config::write(dir, &checkpoint::load_config(dir)?)?;
         }
     } else if args.init {
         crate::train_cmd::prepare_run(&args.spec, dir, crate::train_cmd::cores())?;
     }
     let (cfg, run_id) = args.run.load()?;
-    let shutdown = shutdown_flag()?;
+    let shutdown = learner::local::shutdown_flag()?;
     let mut core = LearnerCore::new(cfg.clone())?;
     if resume {
         checkpoint::restore(&mut core, &args.run.run_dir)?;
@@ -166,7 +144,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         cfg.task, cfg.agent.algo, cfg.epochs
     );
     let report = serve(core, &opts, shutdown)?;
-    crate::profile_cmd::learner_life(&report).record(dir);
+    report.life().record(dir);
     eprintln!(
         "learner: done after {} episodes, {} updates; {} episodes refused, {} dropped; last success {}",
         report.episodes,
@@ -225,19 +203,15 @@ fn fetch_run_config(
             Err(_) => std::thread::sleep(Duration::from_millis(500)),
         }
     };
-    let cfg = TrainConfig::from_toml(&reply.config_toml)
-        .with_context(|| format!("in the config served by {url}"))?;
-    std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    let path = run_dir.join("config.toml");
-    learner::config::write_config_text(&path, &reply.config_toml)
-        .with_context(|| format!("writing {}", path.display()))?;
+    let cfg = run_dir::config::write_text(run_dir, &reply.config_toml)
+        .with_context(|| format!("the config served by {url}"))?;
     Ok((cfg, reply.run_id))
 }
 
 pub fn actor(args: ActorArgs) -> Result<()> {
     let token = read_token(args.token_file.as_deref())?;
     let (cfg, run_id) = match &args.learner {
-        Some(url) if !args.run.run_dir.join("config.toml").exists() => fetch_run_config(
+        Some(url) if !run_dir::config::path(&args.run.run_dir).exists() => fetch_run_config(
             url,
             token.as_deref(),
             args.tls_ca.as_deref(),
@@ -246,7 +220,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         )?,
         _ => args.run.load()?,
     };
-    let shutdown = shutdown_flag()?;
+    let shutdown = learner::local::shutdown_flag()?;
     let assets = Assets::locate()?;
     let actor_id = args.actor_id.unwrap_or_else(default_actor_id);
     let opts = actor::ActorOptions {
@@ -275,12 +249,14 @@ pub fn actor(args: ActorArgs) -> Result<()> {
             shutdown.clone(),
         )?),
     };
-    eprintln!("actor {actor_id}: over {}", link.name());
+    eprintln!("actor {actor_id}: over {}", link.kind());
     let report = actor::run(link.as_mut(), &opts, &assets, shutdown)?;
-    crate::profile_cmd::actor_life(&format!("actor-{actor_id}"), &report).record(&args.run.run_dir);
+    report
+        .life(&format!("actor-{actor_id}"))
+        .record(&args.run.run_dir);
     let extra = link.describe();
     if !extra.is_empty() {
-        eprintln!("actor {actor_id}: {} link: {extra}", link.name());
+        eprintln!("actor {actor_id}: {} link: {extra}", link.kind());
     }
     eprintln!(
         "actor {actor_id}: {} episodes, {} weight updates to version {} ({} refused, {} older than held), waited {} ms on a full learner queue{}",
@@ -301,7 +277,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
 
 pub fn evaluator(args: EvaluatorArgs) -> Result<()> {
     let (cfg, run_id) = args.run.load()?;
-    let shutdown = shutdown_flag()?;
+    let shutdown = learner::local::shutdown_flag()?;
     let assets = Assets::locate()?;
     let opts = evaluator::EvaluatorOptions {
         ipc: ipc_config(&cfg, run_id),
@@ -310,15 +286,15 @@ pub fn evaluator(args: EvaluatorArgs) -> Result<()> {
         episodes: args.episodes.unwrap_or(cfg.eval_episodes),
         run_dir: args.run.run_dir.clone(),
         replay: cfg.replay.clone(),
-        solve: cfg.solve.rule(),
+        solve: evaluator::SolveRule::from(cfg.solve),
     };
     let report = evaluator::run(&opts, &assets, shutdown)?;
-    crate::profile_cmd::evaluator_life(&report).record(&args.run.run_dir);
+    report.life().record(&args.run.run_dir);
     eprintln!(
         "evaluator: evaluated to epoch {} ({} scored by this process) into {}",
         report.last_epoch,
         report.scored,
-        Path::new(&args.run.run_dir).join("metrics.jsonl").display()
+        run_dir::metrics::path(&args.run.run_dir).display()
     );
     Ok(())
 }

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use grpc::pb;
 
@@ -46,11 +46,7 @@ fn address(args: &StatusArgs) -> Result<String> {
         return Ok(a.clone());
     }
     if let Some(d) = &args.run_dir {
-        let p = d.join("grpc.addr");
-        return Ok(std::fs::read_to_string(&p)
-            .with_context(|| format!("reading {}", p.display()))?
-            .trim()
-            .to_string());
+        return Ok(run_dir::addr::read(d)?);
     }
     Ok("127.0.0.1:50051".into())
 }

@@ -1,13 +1,18 @@
-//! `fetchrl train` (single process for now) and `fetchrl eval`.
+//! `fetchrl train` and `fetchrl eval`: their arguments, the run's config resolved and written,
+//! and what they print. The training itself is the learner crate's: a local run of processes
+//! (`learner::local`, by way of [`crate::launch`]) or one process (`learner::solo`).
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use agents::Algo;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
-use fetch_env::{Assets, FetchEnv, Task};
+use fetch_env::{Assets, Task};
 use indicatif::{ProgressBar, ProgressStyle};
-use learner::{checkpoint, Preset, TrainConfig, Trainer};
+use learner::solo::{Progress, SoloEnd};
+use learner::{checkpoint, EpochMetrics, Preset, TrainConfig, Trainer};
+use run_dir::eval::TestedPolicy;
 
 /// What a fresh run trains: preset, task, algorithm and every override. Shared by `train` and by
 /// `learner --init` (compose and Kubernetes start the learner directly), hence the env variables.
@@ -126,10 +131,103 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (Trainer::new(cfg, &assets)?, args.out.clone())
         }
     };
-    crate::provenance::record_start(&run, args.resume.is_some())?;
+    record_start(&run, args.resume.is_some())?;
     let started = std::time::Instant::now();
-    run_epochs(&mut trainer, &run, args.quiet, args.until_solved)?;
+    let cfg = trainer.config().clone();
+    eprintln!(
+        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s), {}, MuJoCo {} → {}",
+        cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.episodes_per_epoch,
+        cfg.updates_per_episode, cfg.agent.threads, products(cfg.agent.matmul),
+        mujoco::version_string(), run.display()
+    );
+    let mut bar = EpochBar::new(&cfg, trainer.counters().epoch, args.quiet);
+    match learner::solo::run_epochs(&mut trainer, &run, args.until_solved, &mut bar)? {
+        SoloEnd::Finished => {}
+        SoloEnd::Solved { epoch } => eprintln!("epoch {epoch}: {STOPPED_SOLVED}"),
+        SoloEnd::SolvedBefore { epoch } => {
+            eprintln!("solved at epoch {epoch} already: {STOPPED_SOLVED}")
+        }
+    }
+    bar.bar.finish_and_clear();
     summarise(&run, started.elapsed(), args.json)
+}
+
+/// Appends this start to the run's `starts.jsonl` (which code, on which machine, trained it).
+pub fn record_start(run: &Path, resume: bool) -> Result<()> {
+    let start = run_dir::starts::Start::now(
+        env!("CARGO_PKG_VERSION"),
+        mujoco::version_string(),
+        cores(),
+        resume,
+    );
+    Ok(run_dir::starts::record(run, &start)?)
+}
+
+/// A single-process run's progress bar (or, `--quiet`, one line per epoch).
+struct EpochBar {
+    bar: ProgressBar,
+    quiet: bool,
+    updates_per_episode: usize,
+    last_success: f64,
+    /// The last epoch's env steps and updates, for its rates.
+    before: (u64, u64),
+}
+
+impl EpochBar {
+    fn new(cfg: &TrainConfig, first: usize, quiet: bool) -> EpochBar {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new((cfg.epochs - first.min(cfg.epochs)) as u64)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} epochs  {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        EpochBar {
+            bar,
+            quiet,
+            updates_per_episode: cfg.updates_per_episode,
+            last_success: f64::NAN,
+            before: (0, 0),
+        }
+    }
+}
+
+impl Progress for EpochBar {
+    fn episode(&mut self, epoch: usize, done: usize, of: usize, elapsed: Duration) {
+        let secs = elapsed.as_secs_f64().max(1e-9);
+        self.bar.set_message(format!(
+            "epoch {epoch} episode {done}/{of}  success {:.2}  {:.0} env steps/s  {:.0} updates/s",
+            self.last_success,
+            (done * fetch_env::MAX_EPISODE_STEPS) as f64 / secs,
+            (done * self.updates_per_episode) as f64 / secs,
+        ));
+    }
+
+    fn epoch(&mut self, m: &EpochMetrics, took: Duration) {
+        self.last_success = m.success_rate;
+        let secs = took.as_secs_f64().max(1e-9);
+        let (steps0, updates0) = self.before;
+        let line = format!(
+            "epoch {:>3}  success {:.2}  dist {:.3}  critic {:.4}  q {:.2}  {:.0} env steps/s  {:.0} updates/s  {:.1} s",
+            m.epoch, m.success_rate, m.mean_final_distance, m.critic_loss, m.q_mean,
+            m.env_steps.saturating_sub(steps0) as f64 / secs,
+            m.updates.saturating_sub(updates0) as f64 / secs, secs
+        );
+        self.before = (m.env_steps, m.updates);
+        self.note(&line);
+        self.bar.inc(1);
+    }
+
+    fn note(&mut self, line: &str) {
+        if self.quiet {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+    }
 }
 
 /// What the learner's matrix products run as here, in words: `bf16` asks for AMX or
@@ -145,29 +243,18 @@ pub fn products(asked: mlp::Matmul) -> String {
     }
 }
 
-/// The epochs in a run's `metrics.jsonl` (none when it is missing); a line that does not parse
-/// is skipped.
-pub fn metrics_of(run: &Path) -> Vec<learner::EpochMetrics> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
-}
-
 /// The end of `train`: what the run reached, where it is, and what to run next (or, with
 /// `--json`, the same as one JSON object on stdout).
-pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()> {
-    std::fs::metadata(run.join("metrics.jsonl"))
-        .with_context(|| format!("reading {}", run.join("metrics.jsonl").display()))?;
-    let epochs = metrics_of(run);
-    let solved = epochs.iter().find(|m| m.solve.is_some_and(|c| c.solved));
+pub fn summarise(run: &Path, took: Duration, json: bool) -> Result<()> {
+    let epochs = run_dir::metrics::read(run)?;
+    let solved = run_dir::metrics::solved_at(&epochs);
     let best = epochs.iter().max_by(|a, b| {
         a.success_rate
             .total_cmp(&b.success_rate)
             .then(b.epoch.cmp(&a.epoch))
     });
     let last = epochs.last();
+    let profile = run_dir::profile::read(run);
     if json {
         println!(
             "{}",
@@ -179,16 +266,15 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
                 "best_epoch": best.map(|m| m.epoch),
                 "solved_epoch": solved.map(|m| m.epoch),
                 "wall_s": took.as_secs_f64(),
-                "profile": crate::profile_cmd::read(run).ok(),
+                "profile": profile.ok(),
             })
         );
         return Ok(());
     }
-    let Some(last) = last else {
+    let (Some(last), Some(best)) = (last, best) else {
         eprintln!("no epoch finished; run directory {}", run.display());
         return Ok(());
     };
-    let best = best.expect("a last epoch implies a best one");
     let r = run.display();
     eprintln!(
         "\ntrained {} epochs ({} env steps, {} updates) in {:.1} min this session, {:.1} min in all",
@@ -212,10 +298,10 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
         ),
         None => eprintln!("  not solved (100 test episodes of one epoch at ≥ 0.9) yet"),
     }
-    if let Ok(profile) = crate::profile_cmd::read(run) {
-        eprint!("{}", crate::profile_cmd::table(&profile));
+    if let Ok(profile) = profile {
+        eprint!("{}", study::profile::table(&profile));
     }
-    let has_solved = evaluator::solved::path(run).is_file();
+    let has_solved = run_dir::solved::path(run).is_file();
     eprintln!(
         "  run directory: {r} (config.toml, metrics.jsonl, checkpoint/, tb/, profile/, logs{})",
         if has_solved {
@@ -242,24 +328,15 @@ pub fn summarise(run: &Path, took: std::time::Duration, json: bool) -> Result<()
     Ok(())
 }
 
-/// The overrides in FETCHRL_SET (compose, Kubernetes), split on whitespace.
-pub fn env_overrides() -> Vec<String> {
-    let env = std::env::var("FETCHRL_SET").unwrap_or_default();
-    env.split_whitespace().map(str::to_owned).collect()
-}
-
 /// Resolves the config of a fresh run and writes `config.toml` and an empty `metrics.jsonl` into
 /// `out`.
 /// `threads`: the learner's thread count unless the file or `--set` say otherwise (all cores
-/// for a learner alone; beside actors, what `launch::learner_threads` gives).
+/// for a learner alone; beside actors, what `learner::placement` gives).
 pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainConfig> {
     let cfg = resolve_run(spec, threads)?;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let path = out.join("config.toml");
-    cfg.write(&path)
-        .with_context(|| format!("writing {}", path.display()))?;
+    run_dir::config::write(out, &cfg)?;
     // A fresh run starts a fresh metrics file.
-    std::fs::write(out.join("metrics.jsonl"), "")?;
+    run_dir::metrics::start(out)?;
     Ok(cfg)
 }
 
@@ -267,7 +344,7 @@ pub fn prepare_run(spec: &RunSpec, out: &Path, threads: usize) -> Result<TrainCo
 /// nowhere.
 pub fn resolve_run(spec: &RunSpec, threads: usize) -> Result<TrainConfig> {
     // FETCHRL_SET (compose, Kubernetes) first, then the command line's.
-    let mut overrides = env_overrides();
+    let mut overrides = train_config::env_overrides();
     overrides.extend(spec.overrides.iter().cloned());
     if let Some(e) = spec.epochs {
         overrides.push(format!("epochs={e}"));
@@ -290,253 +367,36 @@ pub fn resolve_run(spec: &RunSpec, threads: usize) -> Result<TrainConfig> {
     )?)
 }
 
-/// Whether a run's metrics hold a passing solve check.
-pub fn solved(run: &Path) -> bool {
-    metrics_of(run)
-        .iter()
-        .any(|m| m.solve.is_some_and(|c| c.solved))
-}
-
 /// What `--until-solved` says when it ends a run.
 pub const STOPPED_SOLVED: &str = "stopped once solved (--until-solved)";
 
-fn run_epochs(trainer: &mut Trainer, run: &Path, quiet: bool, until_solved: bool) -> Result<()> {
-    let cfg = trainer.config().clone();
-    let mut log = evaluator::RunLog::open(run, "trainer")
-        .with_context(|| format!("opening {}", run.join("metrics.jsonl").display()))?;
-    let first = trainer.counters().epoch;
-    if let Some(epoch) = log.solved_at() {
-        trainer.mark_solved();
-        if until_solved {
-            // No later epoch gets a check: there is nothing left to stop at.
-            eprintln!("solved at epoch {epoch} already: {STOPPED_SOLVED}");
-            return Ok(());
-        }
-    }
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new((cfg.epochs - first.min(cfg.epochs)) as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} epochs  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s), {} → {}",
-        cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.episodes_per_epoch,
-        cfg.updates_per_episode, cfg.agent.threads, products(cfg.agent.matmul), run.display()
-    );
-    let mut last_success = f64::NAN;
-    let born = std::time::Instant::now();
-    // The last checkpoint written, and the error of the last attempt if it failed.
-    let mut saved: (Option<usize>, Option<learner::Error>) = (None, None);
-    while trainer.counters().epoch < cfg.epochs {
-        let t0 = std::time::Instant::now();
-        let (steps0, updates0) = (trainer.counters().env_steps, trainer.agent().updates());
-        let epoch = trainer.counters().epoch + 1;
-        let m = trainer.run_epoch(|i, n| {
-            let secs = t0.elapsed().as_secs_f64().max(1e-9);
-            bar.set_message(format!(
-                "epoch {epoch} episode {i}/{n}  success {last_success:.2}  {:.0} env steps/s  {:.0} updates/s",
-                (i * fetch_env::MAX_EPISODE_STEPS) as f64 / secs,
-                (i * cfg.updates_per_episode) as f64 / secs,
-            ));
-        })?;
-        last_success = m.success_rate;
-        if let Err(e) = log.append(&m, &[]) {
-            eprintln!(
-                "trainer: {}: {e}; {} epoch(s) kept in memory until the disk has room",
-                log.path().display(),
-                log.pending()
-            );
-        }
-        let secs = t0.elapsed().as_secs_f64();
-        let line = format!(
-            "epoch {:>3}  success {:.2}  dist {:.3}  critic {:.4}  q {:.2}  {:.0} env steps/s  {:.0} updates/s  {:.1} s",
-            m.epoch, m.success_rate, m.mean_final_distance, m.critic_loss, m.q_mean,
-            (m.env_steps - steps0) as f64 / secs, (m.updates - updates0) as f64 / secs, secs
-        );
-        if quiet {
-            eprintln!("{line}");
-        } else {
-            bar.println(line);
-        }
-        bar.inc(1);
-        if let Some(c) = m.solve.filter(|c| c.solved) {
-            if let Err(e) = trainer.save_solved_policy(run, &evaluator::SolvedAt::of(m.epoch, &c)) {
-                eprintln!("trainer: saving the solved policy: {e}");
-            }
-        }
-        let stop = until_solved && m.solve.is_some_and(|c| c.solved);
-        if m.epoch % cfg.checkpoint_every == 0 || m.epoch == cfg.epochs || stop {
-            // A failure (a full disk) leaves the previous checkpoint intact; training goes on.
-            match checkpoint::save(trainer.core(), run) {
-                Ok(()) => saved = (Some(m.epoch), None),
-                Err(e) => {
-                    eprintln!(
-                        "trainer: checkpoint at epoch {} failed: {e}; {}; training goes on",
-                        m.epoch,
-                        saved.0.map_or(
-                            "no earlier checkpoint of this session".into(),
-                            |ep| format!("the checkpoint of epoch {ep} is intact")
-                        )
-                    );
-                    saved.1 = Some(e);
-                }
-            }
-        }
-        if stop {
-            break;
-        }
-    }
-    bar.finish_and_clear();
-    if until_solved && trainer.counters().epoch < cfg.epochs {
-        eprintln!("epoch {}: {STOPPED_SOLVED}", trainer.counters().epoch);
-    }
-    let epochs = (first, trainer.counters().epoch);
-    crate::profile_cmd::trainer_life(epochs, born.elapsed(), &trainer.times()).record(run);
-    if let Some(e) = saved.1 {
-        anyhow::bail!("the last checkpoint could not be written: {e}");
-    }
-    anyhow::ensure!(
-        log.pending() == 0,
-        "{} epoch(s) could not be written to {}",
-        log.pending(),
-        log.path().display()
-    );
-    Ok(())
-}
-
 pub fn eval(args: EvalArgs) -> Result<()> {
-    anyhow::ensure!(args.episodes > 0, "--episodes must be positive");
-    let assets = Assets::locate()?;
-    let cfg = checkpoint::load_config(&args.checkpoint)?;
-    let mut trainer = Trainer::new(cfg, &assets)?;
-    checkpoint::restore(trainer.core_mut(), &args.checkpoint)?;
-    trainer.sync_policy();
-    let solved = if args.solved {
-        Some(trainer.use_solved_policy(&args.checkpoint)?)
-    } else {
-        None
+    let policy = match (args.solved, args.target) {
+        (true, _) => Some(TestedPolicy::Solved),
+        (_, true) => Some(TestedPolicy::Target),
+        _ => None,
     };
-    anyhow::ensure!(
-        !args.target || trainer.use_target_policy(),
-        "--target: {} keeps no target actor (SAC acts with its actor only)",
-        trainer.config().agent.algo
-    );
-    // Test seeds of an epoch past the run's own, so these episodes are new to it.
-    let epoch = usize::MAX >> 24;
-    let mut split = GoalSplit::default();
-    let r = match &args.video {
-        None => {
-            let (r, ()) =
-                trainer.evaluate_observed(epoch, args.episodes, |_| (), &mut |_, env, i, s| {
-                    split.observe(env, i, s)
-                });
-            r
-        }
-        Some(path) => record(&mut trainer, epoch, &args, path, &mut split)?,
+    let opts = learner::eval::EvalOptions {
+        episodes: args.episodes,
+        policy,
+        video: args.video.clone().map(|p| (p, args.video_size)),
     };
-    let mut out = serde_json::json!({
-        "task": trainer.config().task,
-        "algo": trainer.config().agent.algo,
-        "epoch": solved.map_or(trainer.counters().epoch, |at| at.epoch),
-        "episodes": args.episodes,
-        "success_rate": r.success_rate,
-        "mean_final_distance": r.mean_final_distance,
-    });
-    if args.target {
-        out["policy"] = "target".into();
+    let (report, video) =
+        learner::eval::eval_checkpoint(&args.checkpoint, &opts, &Assets::locate()?)?;
+    if let Some(v) = video {
+        let per = |d: Duration| d.as_secs_f64() * 1e3 / v.frames.max(1) as f64;
+        eprintln!(
+            "video: {} ({} frames of {}x{}: {:.1} ms to render, {:.1} ms to encode per frame)",
+            v.path.display(),
+            v.frames,
+            v.size,
+            v.size,
+            per(v.render),
+            per(v.encode)
+        );
     }
-    if let Some(at) = solved {
-        out["policy"] = "solved".into();
-        out["solve_check"] =
-            serde_json::json!({"episodes": at.episodes, "success_rate": at.success_rate});
-    }
-    if trainer.config().task.spec().target_in_the_air && trainer.config().task.spec().has_object {
-        out["goal_in_the_air"] = split.of(true);
-        out["goal_on_the_table"] = split.of(false);
-    }
-    println!("{out}");
+    println!("{}", report.to_line());
     Ok(())
-}
-
-/// Each test episode's goal (in the air or on the table) and final success: Pick-and-Place's
-/// success split so says whether a policy lifts at all, or only pushes.
-#[derive(Debug, Default)]
-struct GoalSplit {
-    /// Per episode: (goal in the air, success at the last step seen).
-    episodes: Vec<(bool, bool)>,
-}
-
-impl GoalSplit {
-    /// Called after each reset and step of test episode `i`.
-    fn observe(&mut self, env: &FetchEnv, i: usize, success: bool) {
-        match self.episodes.get_mut(i) {
-            Some(e) => e.1 = success,
-            None => self.episodes.push((env.goal_in_the_air(), success)),
-        }
-    }
-
-    /// {"episodes", "success_rate"} of the episodes whose goal is (or is not) in the air.
-    fn of(&self, air: bool) -> serde_json::Value {
-        let (n, ok) = self
-            .episodes
-            .iter()
-            .filter(|e| e.0 == air)
-            .fold((0usize, 0usize), |(n, ok), e| {
-                (n + 1, ok + usize::from(e.1))
-            });
-        serde_json::json!({
-            "episodes": n,
-            "success_rate": if n == 0 { None } else { Some(ok as f64 / n as f64) },
-        })
-    }
-}
-
-/// The test episodes of `eval`, rendered into a video as they run.
-fn record(
-    trainer: &mut Trainer,
-    epoch: usize,
-    args: &EvalArgs,
-    path: &Path,
-    split: &mut GoalSplit,
-) -> Result<learner::EvalResult> {
-    let size = args.video_size;
-    anyhow::ensure!(
-        (16..=2048).contains(&size),
-        "--video-size {size}: between 16 and 2048 pixels"
-    );
-    let video = crate::video::Video::create(path, size, size)?;
-    let (r, state) = trainer.evaluate_observed(
-        epoch,
-        args.episodes,
-        |env| env.renderer(size, size).map(|r| (r, video)),
-        &mut |state: &mut Result<(mujoco::Renderer, crate::video::Video), mujoco::RenderError>,
-              env,
-              episode,
-              success| {
-            split.observe(env, episode, success);
-            if let Ok((renderer, video)) = state {
-                let t = std::time::Instant::now();
-                let frame = env.render(renderer);
-                video.push(frame, episode, success, t.elapsed());
-            }
-        },
-    );
-    let (_, video) = state.context("offscreen rendering")?;
-    let (frames, render, encode) = (video.frames, video.render_time, video.encode_time);
-    let path = video.finish()?;
-    let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / frames.max(1) as f64;
-    eprintln!(
-        "video: {} ({frames} frames of {size}x{size}: {:.1} ms to render, {:.1} ms to encode per frame)",
-        path.display(),
-        per(render),
-        per(encode)
-    );
-    Ok(r)
 }
 
 #[cfg(test)]

@@ -17,7 +17,7 @@ fn write_run(path: &std::path::Path, success: &[f64]) {
         .enumerate()
         .map(|(i, s)| {
             format!(
-                r#"{{"epoch":{},"success_rate":{s},"mean_final_distance":0.1,"env_steps":{},"wall_s":{}}}"#,
+                r#"{{"epoch":{},"success_rate":{s},"mean_final_distance":0.1,"env_steps":{},"episodes":1,"updates":1,"wall_s":{},"critic_loss":0.1,"actor_loss":0.1,"q_mean":-1.0,"alpha":null}}"#,
                 i + 1,
                 2500 * (i + 1),
                 7.5 * (i + 1) as f64
@@ -55,12 +55,9 @@ fn plots_one_line_per_run_and_refuses_bad_metrics() {
     assert!(text.matches("<polyline").count() >= 2, "one line per run");
 
     let bad = root.join("bad");
-    std::fs::create_dir_all(&bad).unwrap();
-    std::fs::write(
-        bad.join("metrics.jsonl"),
-        "{\"epoch\":1,\"success_rate\":0.5}\nnot json\n",
-    )
-    .unwrap();
+    write_run(&bad, &[0.5]);
+    let good_line = std::fs::read_to_string(bad.join("metrics.jsonl")).unwrap();
+    std::fs::write(bad.join("metrics.jsonl"), good_line + "not json\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_fetchrl"))
         .args(["plot", "--out"])
         .arg(root.join("bad.svg"))
@@ -69,7 +66,7 @@ fn plots_one_line_per_run_and_refuses_bad_metrics() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("line 2: not JSON"), "{err}");
+    assert!(err.contains("bad/metrics.jsonl:2: "), "{err}");
     assert!(
         !root.join("bad.svg").exists(),
         "nothing drawn from bad input"

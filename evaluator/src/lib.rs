@@ -13,45 +13,14 @@ use agents::{ActMode, Policy};
 use fetch_env::{Assets, FetchEnv, RewardType, Task};
 use rand::SeedableRng;
 use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
-use serde::{Deserialize, Serialize};
+use run_dir::metrics::{EpochMetrics, SolveCheck};
+use run_dir::solved::{self, SolvedAt};
 use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
 
 mod runlog;
-pub mod solved;
+pub mod video;
 pub use runlog::{tb_dir, RunLog};
-pub use solved::{SolvedAt, SolvedError};
-
-/// One line of `metrics.jsonl` (the same for single- and multi-process runs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochMetrics {
-    pub epoch: usize,
-    /// Fraction of deterministic test episodes successful at their last step.
-    pub success_rate: f64,
-    /// Mean achieved-to-desired distance at the end of the test episodes.
-    pub mean_final_distance: f64,
-    /// Training env steps so far (test episodes not counted).
-    pub env_steps: u64,
-    pub episodes: u64,
-    pub updates: u64,
-    /// Seconds since the run started (resumes continue the clock).
-    pub wall_s: f64,
-    pub critic_loss: f64,
-    pub actor_loss: f64,
-    pub q_mean: f64,
-    /// SAC's entropy temperature, else null.
-    pub alpha: Option<f64>,
-    /// Version of the weights evaluated (multi-process runs).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub weight_version: Option<u64>,
-    /// Mean gradient updates between the weights the epoch's training episodes were acted with
-    /// and their storage (multi-process runs; a synchronous loop has none).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub policy_lag: Option<f64>,
-    /// The check behind "solved", on the epochs whose own test reached the threshold.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub solve: Option<SolveCheck>,
-}
 
 /// When a run counts as solved — the one definition the evaluator, `bench solve` and the report
 /// use: success over `episodes` deterministic test episodes (100) of one epoch's weights is at
@@ -64,16 +33,13 @@ pub struct SolveRule {
     pub success: f64,
 }
 
-/// The outcome of a solve check (in `metrics.jsonl` as `"solve"`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SolveCheck {
-    /// Test episodes of the check: the epoch's own and as many more as the rule asks, or fewer
-    /// when it stopped once it could no longer pass.
-    pub episodes: usize,
-    pub success_rate: f64,
-    pub solved: bool,
-    /// The run's seconds when the check ended (its time counts toward time to solve).
-    pub wall_s: f64,
+impl From<train_config::SolveConfig> for SolveRule {
+    fn from(c: train_config::SolveConfig) -> SolveRule {
+        SolveRule {
+            episodes: c.episodes,
+            success: c.success,
+        }
+    }
 }
 
 impl SolveRule {
@@ -282,11 +248,8 @@ pub enum EvaluatorError {
     Env(#[from] fetch_env::EnvError),
     #[error("weights from the learner are unusable: {0}")]
     Weights(String),
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    RunDir(#[from] run_dir::Error),
 }
 
 /// Where the evaluator's time went over its life (`fetchrl profile`).
@@ -309,6 +272,17 @@ pub struct EvaluatorReport {
     pub last_epoch: usize,
     pub scored: usize,
     pub times: EvaluatorTimes,
+}
+
+impl EvaluatorReport {
+    /// This life's line of the run's profile, phase by phase.
+    pub fn life(&self) -> run_dir::profile::Life {
+        let t = &self.times;
+        run_dir::profile::Life::new("evaluator", (self.first_epoch, self.last_epoch), t.total)
+            .phase("test episodes", t.testing)
+            .phase("solve checks", t.solve_checks)
+            .phase("waiting for an epoch's weights", t.waiting)
+    }
 }
 
 /// Evaluates every epoch's weights as they arrive, until the learner says stop (or `shutdown`).
@@ -339,12 +313,7 @@ pub fn run(
     let epochs_rx = ipc.epoch_weights_subscriber()?;
     let weights_rx = ipc.weights_subscriber()?;
     let eval_tx = ipc.eval_sender(shutdown.clone())?;
-    let path = opts.run_dir.join("metrics.jsonl");
-    let io = |source| EvaluatorError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let mut log = RunLog::open(&opts.run_dir, "evaluator").map_err(io)?;
+    let mut log = RunLog::open(&opts.run_dir, "evaluator")?;
 
     let mut norm = Normalizers::new(&shape, &opts.replay);
     let mut policy: Option<Policy> = None;
@@ -360,7 +329,7 @@ pub fn run(
     let mut bytes = Vec::new();
     loop {
         if shutdown.load(Ordering::Relaxed) {
-            return log.retry().map(|()| ended(evaluated, report)).map_err(io);
+            return Ok(log.retry().map(|()| ended(evaluated, report))?);
         }
         // The next epoch from the spool when the learner kept it there, else every queued
         // epoch-end record, oldest first.
@@ -468,7 +437,7 @@ pub fn run(
                 spool.done_through(epoch as u32);
             }
             if record.stop {
-                return log.retry().map(|()| ended(evaluated, report)).map_err(io);
+                return Ok(log.retry().map(|()| ended(evaluated, report))?);
             }
             continue;
         }
@@ -479,7 +448,7 @@ pub fn run(
                 latest.decode_into(b).is_ok() && latest.stop && latest.epoch as usize <= evaluated
         })?;
         if stop {
-            return log.retry().map(|()| ended(evaluated, report)).map_err(io);
+            return Ok(log.retry().map(|()| ended(evaluated, report))?);
         }
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -3,15 +3,12 @@
 //! side by side. Written by whichever process evaluates: the evaluator, or the single-process
 //! trainer.
 
-use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use run_dir::metrics::{self, EpochMetrics, MetricsWriter};
 use tfevents::EventWriter;
 use transport::wire::ActorEpisodes;
-
-use crate::EpochMetrics;
 
 /// The TensorBoard directory of a run directory.
 pub fn tb_dir(run_dir: &Path) -> PathBuf {
@@ -19,54 +16,37 @@ pub fn tb_dir(run_dir: &Path) -> PathBuf {
 }
 
 pub struct RunLog {
-    path: PathBuf,
-    jsonl: File,
+    metrics: MetricsWriter,
     /// None once TensorBoard writing failed: training goes on without it (said once on stderr).
     tb: Option<EventWriter>,
     /// The last epoch written (from the file on open), for rates and for skipping epochs.
     last: Option<EpochMetrics>,
     /// The first epoch whose solve check passed (from the file on open): no check after it.
     solved_at: Option<usize>,
-    /// Lines not yet in the file (a full disk): written, in order, at the next append.
-    pending: Vec<String>,
-    /// The file's length after its last whole line: a line cut short by a full disk is cut
-    /// back to here, so the file only ever holds whole lines.
-    good_len: u64,
 }
 
 impl RunLog {
     /// Opens `run_dir/metrics.jsonl` for appending and a new event file under `run_dir/tb`;
-    /// `writer` names the process in the event file's name.
-    pub fn open(run_dir: &Path, writer: &str) -> std::io::Result<Self> {
-        let path = run_dir.join("metrics.jsonl");
-        let logged: Vec<EpochMetrics> = std::fs::read_to_string(&path)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str::<EpochMetrics>(l).ok())
-            .collect();
-        let solved_at = solved_at(&logged);
+    /// `writer` names the process in the event file's name. A line of the file that does not
+    /// parse is an error naming it.
+    pub fn open(run_dir: &Path, writer: &str) -> Result<Self, run_dir::Error> {
+        let logged = metrics::read_or_none(run_dir)?;
+        let solved_at = metrics::solved_at(&logged).map(|m| m.epoch);
         let last = logged.into_iter().last();
-        let jsonl = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)?;
-        let good_len = jsonl.metadata()?.len();
+        let metrics = MetricsWriter::open(run_dir)?;
         let tb = EventWriter::create(&tb_dir(run_dir), writer)
             .map_err(|e| eprintln!("{writer}: no TensorBoard log: {e}"))
             .ok();
         Ok(RunLog {
-            path,
-            jsonl,
+            metrics,
             tb,
             last,
             solved_at,
-            pending: Vec::new(),
-            good_len,
         })
     }
 
     pub fn path(&self) -> &Path {
-        &self.path
+        self.metrics.path()
     }
 
     /// The first epoch whose solve check passed, if one has.
@@ -84,10 +64,12 @@ impl RunLog {
     ///
     /// A line that cannot be written (a full disk) is kept and written before the next one: the
     /// error is returned (to be said), the epoch is not lost, and the file never holds half a line.
-    pub fn append(&mut self, m: &EpochMetrics, actors: &[ActorEpisodes]) -> std::io::Result<()> {
-        let text = serde_json::to_string(m).expect("metrics serialise");
-        self.pending.push(format!("{text}\n"));
-        let written = self.flush_pending();
+    pub fn append(
+        &mut self,
+        m: &EpochMetrics,
+        actors: &[ActorEpisodes],
+    ) -> Result<(), run_dir::Error> {
+        let written = self.metrics.append(m);
         if let Some(tb) = &mut self.tb {
             if let Err(e) = write_scalars(tb, m, self.last.as_ref(), actors) {
                 eprintln!("TensorBoard log stopped: {e}");
@@ -103,38 +85,13 @@ impl RunLog {
 
     /// Lines waiting for the disk.
     pub fn pending(&self) -> usize {
-        self.pending.len()
+        self.metrics.pending()
     }
 
     /// Tries once more to write the lines a full disk held back (before a process exits).
-    pub fn retry(&mut self) -> std::io::Result<()> {
-        self.flush_pending()
+    pub fn retry(&mut self) -> Result<(), run_dir::Error> {
+        self.metrics.retry()
     }
-
-    fn flush_pending(&mut self) -> std::io::Result<()> {
-        while let Some(line) = self.pending.first() {
-            if let Err(e) = self
-                .jsonl
-                .write_all(line.as_bytes())
-                .and_then(|()| self.jsonl.flush())
-            {
-                // Appends go to the end whatever the offset: cutting back is enough.
-                let _ = self.jsonl.set_len(self.good_len);
-                return Err(e);
-            }
-            self.good_len += line.len() as u64;
-            self.pending.remove(0);
-        }
-        Ok(())
-    }
-}
-
-/// The first epoch of `epochs` whose solve check passed.
-fn solved_at(epochs: &[EpochMetrics]) -> Option<usize> {
-    epochs
-        .iter()
-        .find(|m| m.solve.is_some_and(|c| c.solved))
-        .map(|m| m.epoch)
 }
 
 /// The epoch's scalars, tagged as CleanRL does (`charts/`, `losses/`), in one event.

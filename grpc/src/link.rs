@@ -320,8 +320,8 @@ impl ActorLink for GrpcLink {
         self.waited.as_millis() as u64
     }
 
-    fn name(&self) -> &'static str {
-        "grpc"
+    fn kind(&self) -> transport::TransportKind {
+        transport::TransportKind::Grpc
     }
 
     fn describe(&self) -> String {

@@ -9,18 +9,9 @@ use rand_pcg::Pcg64;
 use replay::{
     Episode, EpisodeError, EpisodeShape, Normalizers, RawBatch, ReplayBuffer, Returns, TrainBatch,
 };
-use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
-
-/// Counters that advance with training.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Counters {
-    pub epoch: usize,
-    pub env_steps: u64,
-    pub episodes: u64,
-    pub wall_s: f64,
-}
+use run_dir::Counters;
+use train_config::TrainConfig;
 
 /// Means of the update metrics since the last `take_epoch_losses`.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -1,24 +1,33 @@
-//! The learner: HER replay feeding DDPG/TD3/SAC updates. This crate holds the run configuration
-//! (presets, TOML, overrides), the single-process trainer with its per-epoch metrics, and
-//! checkpoints that resume a run exactly.
+//! The learner: HER replay feeding DDPG/TD3/SAC updates. This crate holds the learning core, the
+//! learner process serving actors ([`serve`]), the single-process trainer with its epoch loop,
+//! and checkpoints of the core that resume a run exactly.
 
 pub mod checkpoint;
-pub mod config;
 mod core;
+pub mod eval;
+pub mod local;
 mod memory;
+pub mod placement;
 pub mod serve;
+pub mod solo;
 mod trainer;
 
-pub use crate::core::{shape_of, Counters, EpochLosses, LearnerCore};
+pub use crate::core::{shape_of, EpochLosses, LearnerCore};
 pub use actor::{eval_seed, run_episode, EpisodeTimes};
-pub use config::{GrpcConfig, Preset, TrainConfig, TransportConfig};
-pub use trainer::{evaluate, EpochMetrics, EvalResult, Trainer, TrainerTimes};
+pub use run_dir::{Counters, EpochMetrics};
+pub use train_config::{GrpcConfig, Preset, TrainConfig, TransportConfig};
+pub use trainer::{evaluate, EvalResult, Trainer, TrainerTimes};
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
     #[error(transparent)]
-    ConfigFile(#[from] config::ConfigError),
+    ConfigFile(#[from] train_config::ConfigError),
+    /// A file of the run directory.
+    #[error(transparent)]
+    RunDir(#[from] run_dir::Error),
+    #[error("transport: {0}")]
+    Transport(#[from] transport::TransportError),
     #[error("invalid configuration: {0}")]
     Config(String),
     #[error(transparent)]
@@ -35,9 +44,14 @@ pub enum Error {
     },
     #[error("episode refused: {0}")]
     Episode(replay::EpisodeError),
+    /// A checkpoint's tensors that do not fit the run's networks.
     #[error("checkpoint {path}: {message}")]
     Checkpoint { path: String, message: String },
     /// The I/O error is part of the message, not a source, so a chain prints it once.
     #[error("{path}: {error}")]
     Io { path: String, error: std::io::Error },
+    #[error("gRPC: {0}")]
+    Grpc(String),
+    #[error("video: {0}")]
+    Video(String),
 }

@@ -90,6 +90,22 @@ pub struct LearnerTimes {
     pub total: Duration,
 }
 
+impl ServeReport {
+    /// This life's line of the run's profile, phase by phase.
+    pub fn life(&self) -> run_dir::profile::Life {
+        let t = &self.times;
+        run_dir::profile::Life::new("learner", (self.first_epoch, self.last_epoch), t.total)
+            .phase("updates", t.updates)
+            .phase("ingest (episodes into the HER replay)", t.ingest)
+            .phase(
+                "broadcasts, status, evaluations, checkpoints",
+                t.housekeeping,
+            )
+            .phase("idle: no update owed, no episode waiting", t.idle)
+            .phase("after the last epoch", t.closing)
+    }
+}
+
 /// Saves a checkpoint: the one way a serving learner writes one (periodic, on stop, asked for
 /// over gRPC), always with where each actor's sequence stands. A failure (a full disk) leaves the
 /// previous one intact: it is said and counted, and training goes on; the next checkpoint tries
@@ -97,11 +113,11 @@ pub struct LearnerTimes {
 pub(crate) fn save_checkpoint(
     core: &LearnerCore,
     run_dir: &Path,
-    actors: &[checkpoint::ActorMark],
+    actors: &[run_dir::ActorMark],
     report: &mut ServeReport,
 ) -> Result<(), Error> {
     let epoch = core.counters().epoch;
-    let saved = checkpoint::save_with_actors(core, run_dir, actors);
+    let saved = checkpoint::save(core, run_dir, actors);
     match &saved {
         Ok(()) => {
             report.last_checkpoint_epoch = Some(epoch);
@@ -240,8 +256,17 @@ pub fn serve(
             times.updates += started.elapsed();
             true
         } else if let Some(arrival) = s.take_episode()? {
-            done = s.ingest(arrival)?;
+            let epoch_in = s.ingest(arrival)?;
             times.ingest += started.elapsed();
+            if epoch_in {
+                let updating = Instant::now();
+                s.catch_up();
+                times.updates += updating.elapsed();
+                // Epoch-end work (broadcast, spool, checkpoint) is housekeeping, not ingest.
+                let ending = Instant::now();
+                done = s.end_epoch()?;
+                times.housekeeping += ending.elapsed();
+            }
             true
         } else {
             false
@@ -321,7 +346,7 @@ pub(crate) fn start_grpc(
         }
         other => other,
     };
-    let (server, control) = started.map_err(|e| Error::Config(e.to_string()))?;
+    let (server, control) = started.map_err(|e| Error::Grpc(e.to_string()))?;
     Ok(Some((server, control)))
 }
 
@@ -331,15 +356,7 @@ pub(crate) fn write_grpc_addr(
     run_dir: &std::path::Path,
     addr: std::net::SocketAddr,
 ) -> Result<(), Error> {
-    // Written aside and renamed, so a reader never sees the file empty.
-    let path = run_dir.join("grpc.addr");
-    let part = run_dir.join("grpc.addr.part");
-    let io = |error| Error::Io {
-        path: path.display().to_string(),
-        error,
-    };
-    std::fs::write(&part, format!("{addr}\n")).map_err(io)?;
-    std::fs::rename(&part, &path).map_err(io)?;
+    run_dir::addr::write(run_dir, addr)?;
     eprintln!("learner: gRPC status on {addr}");
     Ok(())
 }

@@ -6,13 +6,16 @@ use std::time::{Duration, Instant};
 
 use actor::{run_episode, EpisodeTimes};
 use agents::{ActMode, Policy};
-pub use evaluator::{evaluate, EpochMetrics, EvalResult};
+pub use evaluator::{evaluate, EvalResult};
 use fetch_env::{Assets, EnvError, FetchEnv};
 use rand::Rng;
 use replay::Episode;
 
-use crate::config::TrainConfig;
-use crate::core::{Counters, LearnerCore};
+use run_dir::solved::{self, SolvedAt};
+use run_dir::{Counters, EpochMetrics};
+use train_config::TrainConfig;
+
+use crate::core::LearnerCore;
 
 pub struct Trainer {
     pub(crate) core: LearnerCore,
@@ -38,6 +41,18 @@ pub struct TrainerTimes {
     pub updates: Duration,
     /// The deterministic test episodes of every epoch, solve checks included.
     pub testing: Duration,
+}
+
+impl TrainerTimes {
+    /// The single-process trainer's line of the run's profile for `epochs` (first, last).
+    pub fn life(&self, epochs: (usize, usize), wall: Duration) -> run_dir::profile::Life {
+        run_dir::profile::Life::new("trainer", epochs, wall)
+            .phase("env stepping (MuJoCo)", self.episodes.stepping)
+            .phase("inference (policy forward passes)", self.episodes.inference)
+            .phase("ingest (episodes into the HER replay)", self.ingest)
+            .phase("updates", self.updates)
+            .phase("test episodes and solve checks", self.testing)
+    }
 }
 
 impl Trainer {
@@ -83,20 +98,17 @@ impl Trainer {
     pub fn core_mut(&mut self) -> &mut LearnerCore {
         &mut self.core
     }
-    /// Saves the acting policy as the run's solved one ([`evaluator::solved`]).
+    /// Saves the acting policy as the run's solved one ([`run_dir::solved`]).
     pub fn save_solved_policy(
         &self,
         run: &std::path::Path,
-        at: &evaluator::SolvedAt,
-    ) -> Result<(), evaluator::SolvedError> {
-        evaluator::solved::save(run, &self.policy, &self.core.norm, self.core.cfg.task, at)
+        at: &SolvedAt,
+    ) -> Result<(), run_dir::Error> {
+        solved::save(run, &self.policy, &self.core.norm, self.core.cfg.task, at)
     }
     /// Acts (and tests) with the run's solved policy instead of the learner's weights.
-    pub fn use_solved_policy(
-        &mut self,
-        run: &std::path::Path,
-    ) -> Result<evaluator::SolvedAt, evaluator::SolvedError> {
-        evaluator::solved::load(run, &mut self.policy, &mut self.core.norm)
+    pub fn use_solved_policy(&mut self, run: &std::path::Path) -> Result<SolvedAt, run_dir::Error> {
+        solved::load(run, &mut self.policy, &mut self.core.norm)
     }
 
     /// Acts with the actor's target network instead of the actor: the Polyak average of the
@@ -163,7 +175,8 @@ impl Trainer {
         let c = &mut self.core.counters;
         c.epoch = epoch;
         c.wall_s += started.elapsed().as_secs_f64();
-        let solve = solve.map(|r| self.core.cfg.solve.rule().outcome(&r, c.wall_s));
+        let solve =
+            solve.map(|r| evaluator::SolveRule::from(self.core.cfg.solve).outcome(&r, c.wall_s));
         self.solved |= solve.is_some_and(|c| c.solved);
         Ok(EpochMetrics {
             epoch,
@@ -185,7 +198,7 @@ impl Trainer {
 
     /// The solve check of this epoch, when its own test reached the bar.
     fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<EvalResult> {
-        let rule = self.core.cfg.solve.rule();
+        let rule = evaluator::SolveRule::from(self.core.cfg.solve);
         rule.wants_check(self.solved, test).then(|| {
             rule.check(
                 &mut self.test_env,

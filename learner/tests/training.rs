@@ -30,7 +30,7 @@ fn tiny(algo: Algo, seed: u64) -> TrainConfig {
 fn strip_time(m: &learner::EpochMetrics) -> learner::EpochMetrics {
     learner::EpochMetrics {
         wall_s: 0.0,
-        solve: m.solve.map(|c| evaluator::SolveCheck { wall_s: 0.0, ..c }),
+        solve: m.solve.map(|c| run_dir::SolveCheck { wall_s: 0.0, ..c }),
         ..m.clone()
     }
 }
@@ -72,7 +72,7 @@ fn checkpoint_then_resume_continues_exactly() {
         std::fs::create_dir_all(&dir).unwrap();
         let mut straight = Trainer::new(tiny(algo, 3), &assets).unwrap();
         straight.run_epoch(|_, _| {}).unwrap();
-        checkpoint::save(straight.core(), &dir).unwrap();
+        checkpoint::save(straight.core(), &dir, &[]).unwrap();
         let want = straight.run_epoch(|_, _| {}).unwrap();
 
         let cfg = checkpoint::load_config(&dir).unwrap();
@@ -111,7 +111,7 @@ fn corrupt_checkpoints_are_refused_with_the_path() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut t = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
     t.run_epoch(|_, _| {}).unwrap();
-    checkpoint::save(t.core(), &dir).unwrap();
+    checkpoint::save(t.core(), &dir, &[]).unwrap();
     let state = checkpoint::dir_of(&dir).join("state.safetensors");
     std::fs::write(&state, b"garbage").unwrap();
     let mut fresh = Trainer::new(tiny(Algo::Ddpg, 1), &assets).unwrap();
@@ -120,7 +120,7 @@ fn corrupt_checkpoints_are_refused_with_the_path() {
         .to_string();
     assert!(err.contains("state.safetensors"), "{err}");
     // Restoring into another algorithm's trainer fails on the tensors it lacks.
-    checkpoint::save(t.core(), &dir).unwrap();
+    checkpoint::save(t.core(), &dir, &[]).unwrap();
     let mut other = Trainer::new(tiny(Algo::Td3, 1), &assets).unwrap();
     assert!(checkpoint::restore(other.core_mut(), &dir).is_err());
     std::fs::remove_dir_all(&dir).ok();
@@ -136,7 +136,7 @@ fn every_damaged_checkpoint_file_is_refused_by_name_and_left_as_it_is() {
     std::fs::create_dir_all(&good).unwrap();
     let mut t = Trainer::new(tiny(Algo::Sac, 3), &assets).unwrap();
     t.run_epoch(|_, _| {}).unwrap();
-    checkpoint::save(t.core(), &good).unwrap();
+    checkpoint::save(t.core(), &good, &[]).unwrap();
     let files = [
         "state.json",
         "state.safetensors",

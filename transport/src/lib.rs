@@ -9,7 +9,7 @@ pub mod spool;
 pub mod wire;
 
 pub use ipc::{Ipc, IpcConfig, TransportError};
-pub use link::{ActorLink, IpcLink};
+pub use link::{ActorLink, IpcLink, TransportKind};
 pub use spool::EpochSpool;
 pub use wire::{
     EpisodeRecord, EpochStats, EvalRecord, RunState, StatusRecord, WeightsRecord, WireError,

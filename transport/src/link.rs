@@ -6,6 +6,38 @@ use std::sync::Arc;
 
 use crate::ipc::{Ipc, IpcConfig, Receiver, Sender, TransportError};
 
+/// Which transport carries an actor's episodes to the learner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransportKind {
+    /// Shared memory on the learner's host.
+    Iceoryx2,
+    /// gRPC from another host (or container).
+    Grpc,
+}
+
+impl TransportKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            TransportKind::Iceoryx2 => "iceoryx2",
+            TransportKind::Grpc => "grpc",
+        }
+    }
+
+    /// Whether an actor on it resends what was not acknowledged after a reconnect, so that a
+    /// sequence number it sent before can arrive again (a duplicate). A shared-memory actor
+    /// never resends: its sequence starting again means a restarted process.
+    pub fn resends(self) -> bool {
+        self == TransportKind::Grpc
+    }
+}
+
+impl std::fmt::Display for TransportKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 pub trait ActorLink {
     /// Delivers one encoded episode record; `sequence` counts this actor's episodes from 0.
     fn send_episode(&mut self, sequence: u64, record: &[u8]) -> Result<(), TransportError>;
@@ -13,8 +45,7 @@ pub trait ActorLink {
     fn poll_weights(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError>;
     /// Milliseconds spent waiting for the learner to take episodes.
     fn throttled_ms(&self) -> u64;
-    /// "iceoryx2" or "grpc".
-    fn name(&self) -> &'static str;
+    fn kind(&self) -> TransportKind;
     /// Link-specific counters for the actor's exit report.
     fn describe(&self) -> String {
         String::new()
@@ -82,7 +113,7 @@ impl ActorLink for IpcLink {
     fn throttled_ms(&self) -> u64 {
         self.episodes.throttled_ms()
     }
-    fn name(&self) -> &'static str {
-        "iceoryx2"
+    fn kind(&self) -> TransportKind {
+        TransportKind::Iceoryx2
     }
 }

@@ -3,7 +3,8 @@
 use std::time::Instant;
 
 use super::Refusals;
-use crate::checkpoint as learner_mark;
+use run_dir::ActorMark;
+use transport::TransportKind;
 
 /// The learner's view of one actor, for drop detection.
 #[derive(Debug, Clone)]
@@ -11,7 +12,7 @@ pub(crate) struct ActorSeen {
     pub id: u32,
     /// 0 for shared-memory actors; random per process for gRPC actors.
     pub incarnation: u64,
-    pub transport: &'static str,
+    pub transport: TransportKind,
     pub host: String,
     pub next_sequence: u64,
     pub episodes: u64,
@@ -32,15 +33,11 @@ pub(crate) struct ActorSeen {
 }
 
 impl ActorSeen {
-    pub fn restore(m: &learner_mark::ActorMark) -> ActorSeen {
+    pub fn restore(m: &ActorMark) -> ActorSeen {
         ActorSeen {
             id: m.id,
             incarnation: m.incarnation,
-            transport: if m.transport == "grpc" {
-                "grpc"
-            } else {
-                "iceoryx2"
-            },
+            transport: m.transport,
             host: String::new(),
             next_sequence: m.next_sequence,
             episodes: m.episodes,
@@ -54,10 +51,10 @@ impl ActorSeen {
         }
     }
 
-    pub fn mark(&self) -> learner_mark::ActorMark {
-        learner_mark::ActorMark {
+    pub fn mark(&self) -> ActorMark {
+        ActorMark {
             id: self.id,
-            transport: self.transport.to_string(),
+            transport: self.transport,
             incarnation: self.incarnation,
             next_sequence: self.next_sequence,
             earlier_sequences: self.earlier_sequences,
@@ -83,7 +80,7 @@ pub(crate) fn track_actor(
     actors: &mut Vec<ActorSeen>,
     id: u32,
     incarnation: u64,
-    transport: &'static str,
+    transport: TransportKind,
     host: &str,
     sequence: u64,
     refusals: &mut Refusals,
@@ -94,7 +91,7 @@ pub(crate) fn track_actor(
     {
         Some(a)
             if a.incarnation == incarnation
-                && transport == "grpc"
+                && transport.resends()
                 && sequence < a.next_sequence =>
         {
             a.duplicates += 1;
@@ -103,7 +100,7 @@ pub(crate) fn track_actor(
         }
         Some(a) => {
             let same = a.incarnation == incarnation
-                && (transport == "grpc" || sequence >= a.next_sequence);
+                && (transport.resends() || sequence >= a.next_sequence);
             // Numbers skipped: a gap in this process, or the first ones of a restarted process
             // (whose numbers start again at 0) that never arrived.
             let gap = if same {
@@ -148,7 +145,7 @@ pub(crate) fn track_actor(
 }
 
 /// Counts an episode `track_actor` let through as stored (not refused by the replay).
-pub(crate) fn count_stored(actors: &mut [ActorSeen], id: u32, transport: &str) {
+pub(crate) fn count_stored(actors: &mut [ActorSeen], id: u32, transport: TransportKind) {
     if let Some(a) = actors
         .iter_mut()
         .find(|a| a.id == id && a.transport == transport)
@@ -184,9 +181,17 @@ mod tests {
     fn a_resent_episode_is_a_counted_duplicate_and_a_gap_a_drop() {
         let (mut actors, mut refusals) = (Vec::new(), Refusals::default());
         let mut see = |inc: u64, seq: u64| {
-            let fresh = track_actor(&mut actors, 7, inc, "grpc", "h", seq, &mut refusals);
+            let fresh = track_actor(
+                &mut actors,
+                7,
+                inc,
+                TransportKind::Grpc,
+                "h",
+                seq,
+                &mut refusals,
+            );
             if fresh {
-                count_stored(&mut actors, 7, "grpc");
+                count_stored(&mut actors, 7, TransportKind::Grpc);
             }
             fresh
         };
@@ -213,12 +218,12 @@ mod tests {
                 &mut actors,
                 3,
                 9,
-                "grpc",
+                TransportKind::Grpc,
                 "h",
                 seq,
                 &mut refusals
             ));
-            count_stored(&mut actors, 3, "grpc");
+            count_stored(&mut actors, 3, TransportKind::Grpc);
         }
         // Checkpointed at 6 stored; 7..9 were stored after it and died with the learner.
         let mut at_checkpoint = actors[0].mark();
@@ -230,7 +235,7 @@ mod tests {
             &mut actors,
             3,
             9,
-            "grpc",
+            TransportKind::Grpc,
             "h",
             5,
             &mut refusals
@@ -239,12 +244,12 @@ mod tests {
             &mut actors,
             3,
             9,
-            "grpc",
+            TransportKind::Grpc,
             "h",
             12,
             &mut refusals
         ));
-        count_stored(&mut actors, 3, "grpc");
+        count_stored(&mut actors, 3, TransportKind::Grpc);
         let a = &actors[0];
         assert_eq!(
             (a.episodes, a.duplicates, a.lost_in_restart, a.dropped),

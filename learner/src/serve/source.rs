@@ -5,6 +5,7 @@
 use fetch_env::Task;
 use replay::EpisodeShape;
 use transport::wire::EpisodeRecord;
+use transport::TransportKind;
 
 use crate::Error;
 
@@ -21,7 +22,7 @@ pub(crate) enum Ingested {
 /// One episode taken from a source, already decoded (or not, with the reason).
 pub(crate) struct Arrival {
     pub decoded: Result<(), String>,
-    pub transport: &'static str,
+    pub transport: TransportKind,
     /// 0 for shared-memory actors; random per process for gRPC actors.
     pub incarnation: u64,
     pub host: String,
@@ -54,10 +55,6 @@ pub(crate) trait EpisodeSource {
     fn discard(&mut self) -> u64;
 }
 
-fn transport_err(e: transport::TransportError) -> Error {
-    Error::Config(format!("transport: {e}"))
-}
-
 /// Actors on this host, over iceoryx2 shared memory.
 pub(crate) struct IpcSource(pub transport::ipc::Inbox);
 
@@ -69,14 +66,12 @@ impl EpisodeSource for IpcSource {
         shape: &EpisodeShape,
     ) -> Result<Option<Arrival>, Error> {
         let mut decoded = None;
-        self.0
-            .receive(|b| {
-                decoded = Some(into.decode_into(b, task, shape).map_err(|e| e.to_string()))
-            })
-            .map_err(transport_err)?;
+        self.0.receive(|b| {
+            decoded = Some(into.decode_into(b, task, shape).map_err(|e| e.to_string()))
+        })?;
         Ok(decoded.map(|decoded| Arrival {
             decoded,
-            transport: "iceoryx2",
+            transport: TransportKind::Iceoryx2,
             incarnation: 0,
             host: "localhost".into(),
             remote_actor: None,
@@ -110,7 +105,7 @@ impl EpisodeSource for RemoteSource {
             decoded: into
                 .decode_into(&ep.record, task, shape)
                 .map_err(|e| e.to_string()),
-            transport: "grpc",
+            transport: TransportKind::Grpc,
             incarnation: ep.incarnation,
             host: ep.host.clone(),
             remote_actor: Some(ep.actor_id),

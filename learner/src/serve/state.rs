@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use replay::EpisodeShape;
 use transport::wire::{EpisodeRecord, EpochStats, RunState, WeightsRecord};
-use transport::Ipc;
+use transport::{Ipc, TransportKind};
 
 use super::actors::{count_stored, list_actor_episodes, track_actor, ActorSeen};
 use super::lag::PolicyLag;
@@ -18,10 +18,6 @@ use super::{
 };
 use crate::core::{EpochLosses, LearnerCore};
 use crate::{checkpoint, Error, TrainConfig};
-
-fn transport_err(e: transport::TransportError) -> Error {
-    Error::Config(format!("transport: {e}"))
-}
 
 type Grpc = (grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>);
 
@@ -64,14 +60,14 @@ pub(crate) struct LearnerState<'o> {
 
 impl<'o> LearnerState<'o> {
     pub fn open(core: LearnerCore, opts: &'o ServeOptions) -> Result<Self, Error> {
-        let ipc = Ipc::open("learner", opts.ipc).map_err(transport_err)?;
-        let inbox = transport::ipc::Inbox::new(ipc.episode_receiver().map_err(transport_err)?);
+        let ipc = Ipc::open("learner", opts.ipc)?;
+        let inbox = transport::ipc::Inbox::new(ipc.episode_receiver()?);
         // The shared-memory ports before the gRPC server, and its address written only after
         // the first status is filled (below): whoever reads it may ask for the run id at once.
-        let weights_tx = ipc.weights_publisher().map_err(transport_err)?;
-        let epoch_tx = ipc.epoch_weights_publisher().map_err(transport_err)?;
-        let evals_rx = ipc.eval_receiver().map_err(transport_err)?;
-        let status_tx = ipc.status_publisher().map_err(transport_err)?;
+        let weights_tx = ipc.weights_publisher()?;
+        let epoch_tx = ipc.epoch_weights_publisher()?;
+        let evals_rx = ipc.eval_receiver()?;
+        let status_tx = ipc.status_publisher()?;
         let cfg = core.config().clone();
         let shape = *core.shape();
         let run_id = opts.ipc.run_id;
@@ -151,7 +147,7 @@ impl<'o> LearnerState<'o> {
         if let Some((server, _)) = &self.grpc {
             server.publish_weights(self.versions.current(), &self.bytes);
         }
-        self.weights_tx.publish(&self.bytes).map_err(transport_err)
+        self.weights_tx.publish(&self.bytes).map_err(Error::from)
     }
 
     /// Saves a checkpoint with where each actor's episode sequence stands (failures are said and
@@ -192,7 +188,7 @@ impl<'o> LearnerState<'o> {
     }
 
     /// Stores (or refuses, or recognises as a duplicate) one arrival and answers its sender;
-    /// returns true when it ended the run's last epoch.
+    /// returns true when it was its epoch's last episode (then [`LearnerState::end_epoch`]).
     pub fn ingest(&mut self, arrival: Arrival) -> Result<bool, Error> {
         let outcome = match &arrival.decoded {
             Err(reason) => Ingested::Refused(reason.clone()),
@@ -231,11 +227,7 @@ impl<'o> LearnerState<'o> {
             }
             Ingested::Stored => {
                 let episodes = self.core.counters().episodes;
-                if episodes.is_multiple_of(self.cfg.episodes_per_epoch as u64) {
-                    self.end_epoch()
-                } else {
-                    Ok(false)
-                }
+                Ok(episodes.is_multiple_of(self.cfg.episodes_per_epoch as u64))
             }
         }
     }
@@ -246,7 +238,7 @@ impl<'o> LearnerState<'o> {
             if let Some(a) = self
                 .actors
                 .iter_mut()
-                .find(|a| a.id == id && a.transport == "grpc")
+                .find(|a| a.id == id && a.transport == TransportKind::Grpc)
             {
                 a.rejected += 1;
             }
@@ -257,13 +249,17 @@ impl<'o> LearnerState<'o> {
         );
     }
 
-    /// The epoch's last episode is in: its owed updates done first (so each epoch's weights
-    /// have exactly its updates), then the epoch-end weights to actors and the evaluator and,
-    /// when due, a checkpoint. True when this was the run's last epoch.
-    fn end_epoch(&mut self) -> Result<bool, Error> {
+    /// The epoch's last episode is in: its owed updates, so that each epoch's weights have
+    /// exactly its updates (before [`LearnerState::end_epoch`]).
+    pub fn catch_up(&mut self) {
         while self.core.updates_owed() > 0 {
             self.core.update();
         }
+    }
+
+    /// The epoch-end weights to actors and the evaluator and, when due, a checkpoint (after
+    /// [`LearnerState::catch_up`]). True when this was the run's last epoch.
+    pub fn end_epoch(&mut self) -> Result<bool, Error> {
         let losses = self.core.take_epoch_losses();
         self.last_losses = losses;
         let epoch = self.core.counters().epoch + 1;
@@ -298,7 +294,7 @@ impl<'o> LearnerState<'o> {
                 eprintln!("learner: cannot keep epoch {epoch}'s weights for the evaluator: {e}")
             }
         }
-        self.epoch_tx.publish(&self.bytes).map_err(transport_err)?;
+        self.epoch_tx.publish(&self.bytes)?;
         if epoch.is_multiple_of(self.cfg.checkpoint_every) || done {
             let _ = self.checkpoint(); // A failure is said and counted; training goes on.
         }
@@ -312,11 +308,9 @@ impl<'o> LearnerState<'o> {
             return Ok(());
         }
         self.last_status = Instant::now();
-        self.weights_tx
-            .update_connections()
-            .map_err(transport_err)?;
-        self.epoch_tx.update_connections().map_err(transport_err)?;
-        self.status_tx.update_connections().map_err(transport_err)?;
+        self.weights_tx.update_connections()?;
+        self.epoch_tx.update_connections()?;
+        self.status_tx.update_connections()?;
         drain_evals(&self.evals_rx, self.run_id, &mut self.report);
         self.tell_status(RunState::Training);
         self.obey_control();

@@ -104,7 +104,7 @@ pub(crate) fn fill_status(
         .map(|a| pb::ActorInfo {
             id: a.id,
             host: a.host.clone(),
-            transport: a.transport.into(),
+            transport: a.transport.to_string(),
             episodes: a.episodes,
             last_seen_s: a.last_seen.elapsed().as_secs_f64(),
             rejected: a.rejected,

@@ -27,12 +27,15 @@ impl VersionLease {
     pub fn open(run_dir: &Path) -> Result<Self, Error> {
         let path = run_dir.join("weights.lease");
         let start = match std::fs::read_to_string(&path) {
-            Ok(text) => text.trim().parse::<u64>().map_err(|_| {
-                Error::Config(format!(
-                    "{} holds {:?}, not a version number (delete it to count from 1)",
-                    path.display(),
-                    text.trim()
-                ))
+            Ok(text) => text.trim().parse::<u64>().map_err(|_| Error::Io {
+                path: path.display().to_string(),
+                error: std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!(
+                        "holds {:?}, not a version number (delete it to count from 1)",
+                        text.trim()
+                    ),
+                ),
             })?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => 1,
             Err(error) => {

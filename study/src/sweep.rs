@@ -5,7 +5,7 @@
 //! failed is reported and the grid goes on.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -14,8 +14,9 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use fetch_env::Task;
 use indicatif::{ProgressBar, ProgressStyle};
-use learner::Preset;
-use serde::{Deserialize, Serialize};
+use run_dir::eval::{self as test_files, EvalReport};
+use run_dir::sweep::{cell_name, Cell, CellState, Manifest};
+use train_config::{Preset, TrainConfig};
 
 #[derive(Args)]
 pub struct SweepArgs {
@@ -54,107 +55,6 @@ pub struct SweepArgs {
     pub until_solved: bool,
 }
 
-/// Where a cell stands, read from its run directory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "state")]
-pub enum CellState {
-    Pending,
-    /// Has a checkpoint: training resumes from it.
-    Interrupted {
-        epochs_done: usize,
-    },
-    Running {
-        epochs_done: usize,
-    },
-    /// Trained to its last epoch; the test episodes remain.
-    Trained,
-    /// Tested (`eval.json`); the target actor's test episodes remain (DDPG, TD3).
-    Tested,
-    Done {
-        success_rate: f64,
-        episodes: usize,
-        /// The target actor's success over as many episodes (DDPG, TD3; none for SAC, or for a
-        /// cell whose checkpoint is gone).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        target_success_rate: Option<f64>,
-    },
-    Failed {
-        error: String,
-    },
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Cell {
-    pub name: String,
-    pub task: Task,
-    pub algo: Algo,
-    pub seed: u64,
-    #[serde(flatten)]
-    pub state: CellState,
-    /// Wall time this sweep spent on the cell (training and test episodes).
-    pub wall_s: f64,
-}
-
-/// `RUNS/sweep.json`: the command and every cell's state, rewritten at each change. Cells of
-/// earlier sweeps into the same directory that this grid does not hold follow this grid's, as they
-/// were, and those sweeps' commands are in `more_commands`: a sweep of some cells never drops
-/// another grid's record.
-#[derive(Serialize)]
-struct Manifest<'a> {
-    command: Vec<String>,
-    preset: Preset,
-    epochs: Option<usize>,
-    overrides: &'a [String],
-    cells: Vec<serde_json::Value>,
-    #[serde(skip_serializing_if = "<[_]>::is_empty")]
-    more_commands: &'a [serde_json::Value],
-}
-
-/// What an earlier `sweep.json` in the grid's directory holds beyond this grid.
-#[derive(Default)]
-struct Earlier {
-    /// Its cells that this grid does not hold, verbatim.
-    cells: Vec<serde_json::Value>,
-    /// Its command and its own `more_commands`, less this sweep's command.
-    commands: Vec<serde_json::Value>,
-}
-
-impl Earlier {
-    /// Reads `path` (none: nothing earlier). A manifest that does not parse is kept beside as
-    /// `sweep.json.unreadable` rather than overwritten, and said.
-    fn read(path: &Path, grid: &[Cell], command: &serde_json::Value) -> Earlier {
-        let Ok(text) = std::fs::read_to_string(path) else {
-            return Earlier::default();
-        };
-        let old: serde_json::Value = match serde_json::from_str(&text) {
-            Ok(v) => v,
-            Err(e) => {
-                let keep = path.with_extension("json.unreadable");
-                eprintln!(
-                    "sweep: {} does not parse ({e}); kept as {}, written anew",
-                    path.display(),
-                    keep.display()
-                );
-                let _ = std::fs::rename(path, &keep);
-                return Earlier::default();
-            }
-        };
-        let ours = |c: &serde_json::Value| grid.iter().any(|g| c["name"] == g.name.as_str());
-        let cells = old["cells"].as_array().into_iter().flatten();
-        let mut commands: Vec<serde_json::Value> = Vec::new();
-        let listed = old["more_commands"].as_array().into_iter().flatten();
-        for c in std::iter::once(&old["command"]).chain(listed) {
-            if !c.is_null() && c != command && !commands.contains(c) {
-                commands.push(c.clone());
-            }
-        }
-        Earlier {
-            cells: cells.filter(|c| !ours(c)).cloned().collect(),
-            commands,
-        }
-    }
-}
-
 /// What a fresh `fetchrl train` of one cell trains.
 pub struct FreshRun<'a> {
     pub task: Task,
@@ -189,62 +89,65 @@ impl FreshRun<'_> {
     }
 }
 
-pub fn cell_name(task: Task, algo: Algo, seed: u64) -> String {
-    format!("{task}-{algo}-s{seed}")
-}
-
-/// Epochs in a run's metrics.jsonl (the last epoch logged).
-pub fn epochs_logged(run: &Path) -> usize {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str::<learner::EpochMetrics>(l).ok())
-        .map_or(0, |m| m.epoch)
-}
-
-/// A cell's `eval.json`, when it has a valid one.
-pub fn read_eval(run: &Path) -> Option<(f64, usize)> {
-    read_eval_file(&run.join("eval.json"))
-}
-
-/// The target actor's test of a cell (`eval-target.json`).
-const TARGET_EVAL: &str = "eval-target.json";
-
-/// `success_rate` and `episodes` of an `eval`'s output.
-fn read_eval_file(path: &Path) -> Option<(f64, usize)> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some((
-        v["success_rate"].as_f64()?,
-        v["episodes"].as_u64()? as usize,
-    ))
-}
-
-/// The state of a cell from its files: what a fresh sweep over the same directory finds. With
-/// `until_solved`, a run whose solve check passed is trained whatever its epoch.
+/// A cell's epochs and tests as its files hold them: what a fresh sweep over the same
+/// directory finds. A file there that cannot be read fails the cell, naming it.
 fn state_of(run: &Path, algo: Algo, epochs: usize, until_solved: bool) -> CellState {
-    let checkpointed = learner::checkpoint::dir_of(run).join("state.json").exists();
-    if let Some((success_rate, episodes)) = read_eval(run) {
-        let target = read_eval_file(&run.join(TARGET_EVAL)).map(|(s, _)| s);
+    match files_of(run, algo, epochs, until_solved) {
+        Ok(state) => state,
+        Err(e) => CellState::Failed {
+            error: e.to_string(),
+        },
+    }
+}
+
+/// A test file's report, none when it is not there yet.
+fn test_of(path: &Path) -> Result<Option<EvalReport>, run_dir::Error> {
+    match test_files::read(path) {
+        Ok(r) => Ok(Some(r)),
+        Err(e) if e.is_not_found() => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// See [`state_of`]. With `until_solved`, a run whose solve check passed is trained whatever its
+/// epoch.
+fn files_of(
+    run: &Path,
+    algo: Algo,
+    epochs: usize,
+    until_solved: bool,
+) -> Result<CellState, run_dir::Error> {
+    let checkpointed = run_dir::checkpoint::exists(run);
+    if let Some(tested) = test_of(&test_files::path(run))? {
+        let target = test_of(&test_files::target_path(run))?.map(|t| t.success_rate);
         if algo.has_target_actor() && target.is_none() && checkpointed {
-            return CellState::Tested;
+            return Ok(CellState::Tested);
         }
-        return CellState::Done {
-            success_rate,
-            episodes,
+        return Ok(CellState::Done {
+            success_rate: tested.success_rate,
+            episodes: tested.episodes,
             target_success_rate: target,
-        };
+        });
     }
-    let epochs_done = epochs_logged(run);
     if !checkpointed {
-        return CellState::Pending;
+        return Ok(CellState::Pending);
     }
-    if epochs_done >= epochs || (until_solved && crate::train_cmd::solved(run)) {
+    let logged = run_dir::metrics::read_or_none(run)?;
+    let epochs_done = logged.last().map_or(0, |m| m.epoch);
+    let solved = run_dir::metrics::solved_at(&logged).is_some();
+    Ok(if epochs_done >= epochs || (until_solved && solved) {
         CellState::Trained
     } else {
         CellState::Interrupted { epochs_done }
-    }
+    })
+}
+
+/// The last epoch a run logged (0 when it has none, or none can be read).
+fn epochs_logged(run: &Path) -> usize {
+    run_dir::metrics::read_or_none(run)
+        .ok()
+        .and_then(|m| m.last().map(|m| m.epoch))
+        .unwrap_or(0)
 }
 
 /// Fields that say how a run was carried out rather than what it trains: a sweep may train a
@@ -261,9 +164,8 @@ const HOW_NOT_WHAT: [&str; 5] = [
 /// something else (another preset or `--set`). None when it agrees or has no readable config
 /// (then resuming it says what is wrong). Taking it would report another grid's result, or
 /// resume it with settings the sweep did not ask for.
-fn trained_otherwise(dir: &Path, want: &learner::TrainConfig) -> Option<String> {
-    let text = std::fs::read_to_string(dir.join("config.toml")).ok()?;
-    let had = learner::TrainConfig::from_toml(&text).ok()?;
+fn trained_otherwise(dir: &Path, want: &TrainConfig) -> Option<String> {
+    let had = run_dir::config::read(dir).ok()?;
     let diff = had.differences(want, &HOW_NOT_WHAT);
     (!diff.is_empty()).then(|| {
         format!(
@@ -286,7 +188,7 @@ fn cell_from_files(
 ) -> Result<(Cell, usize)> {
     let name = cell_name(task, algo, seed);
     let seeded = [overrides, &[format!("seed={seed}")]].concat();
-    let cfg = learner::TrainConfig::resolve_layers(args.preset, task, algo, &[], None, &seeded)
+    let cfg = TrainConfig::resolve_layers(args.preset, task, algo, &[], None, &seeded)
         .with_context(|| format!("the config of cell {name}"))?;
     let target = args.epochs.unwrap_or(cfg.epochs);
     let dir = args.out.join(&name);
@@ -323,26 +225,28 @@ enum Stage {
     EvalTarget,
 }
 
-struct Sweep {
+struct Sweep<'a> {
     args: SweepArgs,
+    /// The `fetchrl` binary the cells are trained and tested with.
+    fetchrl: &'a Path,
     cells: Vec<Cell>,
     jobs: Vec<Job>,
     /// The epochs a cell trains to (--epochs, else the preset's for the cell).
     targets: Vec<usize>,
-    /// Earlier sweeps' cells and commands in this directory, kept in the manifest.
-    earlier: Earlier,
+    /// The manifest an earlier sweep left in this directory: its cells and commands are kept.
+    earlier: Option<Manifest>,
     bar: ProgressBar,
 }
 
-impl Sweep {
-    fn new(args: SweepArgs) -> Result<Sweep> {
+impl<'a> Sweep<'a> {
+    fn new(args: SweepArgs, fetchrl: &'a Path) -> Result<Sweep<'a>> {
         anyhow::ensure!(args.jobs > 0, "--jobs must be at least 1");
         anyhow::ensure!(args.eval_episodes > 0, "--eval-episodes must be positive");
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         let (mut cells, mut targets) = (Vec::new(), Vec::new());
         // What each cell's `train` resolves: FETCHRL_SET, then --set.
-        let mut overrides = crate::train_cmd::env_overrides();
+        let mut overrides = train_config::env_overrides();
         overrides.extend(args.overrides.iter().cloned());
         for &task in &args.tasks {
             for &algo in &args.algos {
@@ -353,8 +257,7 @@ impl Sweep {
                 }
             }
         }
-        let command = serde_json::json!(std::env::args().collect::<Vec<_>>());
-        let earlier = Earlier::read(&args.out.join("sweep.json"), &cells, &command);
+        let earlier = run_dir::sweep::read(&args.out)?;
         let bar = ProgressBar::new(cells.len() as u64);
         bar.set_style(
             ProgressStyle::with_template("{elapsed_precise} [{bar:20}] {pos}/{len} cells  {msg}")
@@ -363,6 +266,7 @@ impl Sweep {
         );
         Ok(Sweep {
             args,
+            fetchrl,
             cells,
             jobs: Vec::new(),
             targets,
@@ -376,25 +280,18 @@ impl Sweep {
     }
 
     fn write_manifest(&self) -> Result<()> {
-        let mut cells: Vec<serde_json::Value> = self
-            .cells
-            .iter()
-            .map(serde_json::to_value)
-            .collect::<Result<_, _>>()?;
-        cells.extend(self.earlier.cells.iter().cloned());
         let m = Manifest {
             command: std::env::args().collect(),
             preset: self.args.preset,
             epochs: self.args.epochs,
-            overrides: &self.args.overrides,
-            cells,
-            more_commands: &self.earlier.commands,
+            overrides: self.args.overrides.clone(),
+            cells: self.cells.clone(),
+            more_commands: Vec::new(),
         };
-        let path = self.args.out.join("sweep.json");
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(&m)?)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
+        Ok(run_dir::sweep::write(
+            &self.args.out,
+            &m.over(self.earlier.clone()),
+        )?)
     }
 
     /// The next cell that needs work and has no job.
@@ -425,7 +322,7 @@ impl Sweep {
                     self.args.eval_episodes.to_string(),
                 ];
                 // Stopped once solved: the policy that passed, not the weights trained after it.
-                if self.args.until_solved && evaluator::solved::path(&dir).is_file() {
+                if self.args.until_solved && run_dir::solved::path(&dir).is_file() {
                     eval.push("--solved".into());
                 }
                 (eval, Stage::Eval)
@@ -473,7 +370,7 @@ impl Sweep {
             }
         }
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let child = spawn_child(&args, &dir, &stage)?;
+        let child = spawn_child(self.fetchrl, &args, &dir, &stage)?;
         let epochs_done = epochs_logged(&dir);
         if stage == Stage::Train {
             self.cells[cell].state = CellState::Running { epochs_done };
@@ -638,62 +535,39 @@ fn log_name(stage: &Stage) -> &'static str {
     }
 }
 
-/// Where an eval stage's output lands once it parses, and where it is written until then.
+/// Where an eval stage's report lands once it parses (its output is written beside it first).
 fn eval_file(stage: &Stage) -> &'static str {
     match stage {
-        Stage::EvalTarget => TARGET_EVAL,
-        _ => "eval.json",
+        Stage::EvalTarget => test_files::TARGET_FILE,
+        _ => test_files::FILE,
     }
 }
 
 /// Starts `fetchrl ARGS` for a cell: stderr to the cell's log, stdout to a file beside it.
-fn spawn_child(args: &[String], dir: &Path, stage: &Stage) -> Result<Child> {
+fn spawn_child(fetchrl: &Path, args: &[String], dir: &Path, stage: &Stage) -> Result<Child> {
     let log = dir.join(log_name(stage));
     let out_path = match stage {
         Stage::Train => dir.join("sweep-train.json"),
-        Stage::Eval | Stage::EvalTarget => dir.join(format!("{}.tmp", eval_file(stage))),
+        Stage::Eval | Stage::EvalTarget => dir.join(format!("{}.out", eval_file(stage))),
     };
-    spawn_fetchrl(args, &out_path, &log)
+    Ok(learner::local::spawn_fetchrl(
+        fetchrl, args, &out_path, &log,
+    )?)
 }
 
-/// Starts `fetchrl ARGS` (this binary) with stdout and stderr into files, and SIGTERM to the
-/// child if this process dies (a killed sweep or bench leaves no training behind).
-pub fn spawn_fetchrl(args: &[String], stdout: &Path, stderr: &Path) -> Result<Child> {
-    use std::os::unix::process::CommandExt;
-    let exe = std::env::current_exe().context("locating the fetchrl binary")?;
-    let create =
-        |p: &Path| std::fs::File::create(p).with_context(|| format!("creating {}", p.display()));
-    let (out, err) = (create(stdout)?, create(stderr)?);
-    let mut cmd = Command::new(exe);
-    cmd.args(args).stdin(Stdio::null()).stdout(out).stderr(err);
-    // SAFETY: prctl(2) only, between fork and exec; it touches no memory of this process.
-    unsafe {
-        cmd.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    cmd.spawn()
-        .with_context(|| format!("starting fetchrl {}", args.join(" ")))
-}
-
-/// Moves a finished eval's output into place once it holds a success rate and episode count;
-/// else the cell's error: what it printed.
+/// Keeps a finished eval's report as the cell's test file once it parses; else the cell's
+/// error: what it printed.
 fn finish_eval(dir: &Path, stage: &Stage) -> Result<Option<String>> {
     let name = eval_file(stage);
-    let tmp = dir.join(format!("{name}.tmp"));
+    let out = dir.join(format!("{name}.out"));
     let text =
-        std::fs::read_to_string(&tmp).with_context(|| format!("reading {}", tmp.display()))?;
-    let line = text.lines().last().unwrap_or_default().to_string();
-    std::fs::write(&tmp, format!("{line}\n"))?;
-    if read_eval_file(&tmp).is_none() {
-        return Ok(Some(format!(
-            "eval printed no success_rate and episodes for {name}: {line:?}"
-        )));
-    }
-    std::fs::rename(&tmp, dir.join(name))?;
+        std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()))?;
+    let report = match EvalReport::from_output(&text, &out) {
+        Ok(r) => r,
+        Err(e) => return Ok(Some(e.to_string())),
+    };
+    test_files::write(&dir.join(name), &report)?;
+    std::fs::remove_file(&out).with_context(|| format!("removing {}", out.display()))?;
     Ok(None)
 }
 
@@ -703,9 +577,10 @@ fn tail(path: &Path, lines: usize) -> String {
     v[v.len().saturating_sub(lines)..].join(" | ")
 }
 
-pub fn run(args: SweepArgs) -> Result<()> {
-    let shutdown = crate::roles_cmd::shutdown_flag()?;
-    let mut sweep = Sweep::new(args)?;
+/// Runs the grid of `args`, training and testing each cell with the `fetchrl` binary.
+pub fn run(args: SweepArgs, fetchrl: &Path) -> Result<()> {
+    let shutdown = learner::local::shutdown_flag()?;
+    let mut sweep = Sweep::new(args, fetchrl)?;
     let done_before = sweep
         .cells
         .iter()
@@ -813,8 +688,8 @@ mod tests {
             lines.len()
         ));
         let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(learner::checkpoint::dir_of(&dir)).unwrap();
-        std::fs::write(learner::checkpoint::dir_of(&dir).join("state.json"), "{}").unwrap();
+        std::fs::create_dir_all(run_dir::checkpoint::dir_of(&dir)).unwrap();
+        std::fs::write(run_dir::checkpoint::dir_of(&dir).join("state.json"), "{}").unwrap();
         std::fs::write(dir.join("metrics.jsonl"), lines.join("\n") + "\n").unwrap();
         dir
     }
@@ -848,7 +723,11 @@ mod tests {
         // Four lines: a directory of its own beside the other test's (named by the line count).
         let lines: Vec<String> = (1..=4).map(|e| epoch_line(e, None)).collect();
         let dir = run_with(&lines);
-        let eval = |success: f64| format!(r#"{{"success_rate":{success},"episodes":100}}"#);
+        let eval = |success: f64| {
+            format!(
+                r#"{{"task":"push","algo":"ddpg","epoch":4,"episodes":100,"success_rate":{success},"mean_final_distance":0.01}}"#
+            )
+        };
         std::fs::write(dir.join("eval.json"), eval(0.8)).unwrap();
         assert_eq!(state_of(&dir, Algo::Ddpg, 4, false), CellState::Tested);
         let sac = state_of(&dir, Algo::Sac, 4, false);
@@ -862,15 +741,15 @@ mod tests {
             ),
             "{sac:?}"
         );
-        std::fs::write(dir.join(TARGET_EVAL), eval(0.7)).unwrap();
+        std::fs::write(test_files::target_path(&dir), eval(0.7)).unwrap();
         let done = CellState::Done {
             success_rate: 0.8,
             episodes: 100,
             target_success_rate: Some(0.7),
         };
         assert_eq!(state_of(&dir, Algo::Td3, 4, false), done);
-        std::fs::remove_file(dir.join(TARGET_EVAL)).unwrap();
-        std::fs::remove_dir_all(learner::checkpoint::dir_of(&dir)).unwrap();
+        std::fs::remove_file(test_files::target_path(&dir)).unwrap();
+        std::fs::remove_dir_all(run_dir::checkpoint::dir_of(&dir)).unwrap();
         let kept = state_of(&dir, Algo::Ddpg, 4, false);
         assert!(
             matches!(

@@ -3,9 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use plotters::prelude::*;
+use run_dir::EpochMetrics;
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
@@ -54,14 +55,22 @@ impl Metric {
             Metric::CriticLoss => "critic_loss",
         }
     }
+    fn value(self, m: &EpochMetrics) -> f64 {
+        match self {
+            Metric::SuccessRate => m.success_rate,
+            Metric::MeanFinalDistance => m.mean_final_distance,
+            Metric::QMean => m.q_mean,
+            Metric::CriticLoss => m.critic_loss,
+        }
+    }
 }
 
 impl XAxis {
-    fn value(self, row: &serde_json::Value) -> Option<f64> {
+    fn value(self, m: &EpochMetrics) -> f64 {
         match self {
-            XAxis::Epoch => row["epoch"].as_f64(),
-            XAxis::WallMin => row["wall_s"].as_f64().map(|s| s / 60.0),
-            XAxis::EnvSteps => row["env_steps"].as_f64(),
+            XAxis::Epoch => m.epoch as f64,
+            XAxis::WallMin => m.wall_s / 60.0,
+            XAxis::EnvSteps => m.env_steps as f64,
         }
     }
     fn label(self) -> &'static str {
@@ -80,34 +89,26 @@ struct Curve {
 }
 
 fn read_curve(path: &Path, metric: Metric, x: XAxis, smooth: usize) -> Result<Curve> {
-    let file = if path.is_dir() {
-        path.join("metrics.jsonl")
-    } else {
-        path.to_path_buf()
-    };
-    let text =
-        std::fs::read_to_string(&file).with_context(|| format!("reading {}", file.display()))?;
-    let mut raw = Vec::new();
-    for (i, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
+    let dir = if path.is_dir() {
+        path
+    } else if path
+        .file_name()
+        .is_some_and(|n| n == run_dir::metrics::FILE)
     {
-        let row: serde_json::Value = serde_json::from_str(line)
-            .with_context(|| format!("{} line {}: not JSON", file.display(), i + 1))?;
-        let (Some(xv), Some(yv)) = (x.value(&row), row[metric.field()].as_f64()) else {
-            bail!(
-                "{} line {}: no numeric {} / {}",
-                file.display(),
-                i + 1,
-                x.label(),
-                metric.field()
-            );
-        };
-        raw.push((xv, yv));
-    }
+        path.parent().unwrap_or(Path::new("."))
+    } else {
+        bail!(
+            "{}: neither a run directory nor its {}",
+            path.display(),
+            run_dir::metrics::FILE
+        );
+    };
+    let raw: Vec<(f64, f64)> = run_dir::metrics::read(dir)?
+        .iter()
+        .map(|m| (x.value(m), metric.value(m)))
+        .collect();
     if raw.is_empty() {
-        bail!("{}: no epochs", file.display());
+        bail!("{}: no epochs", run_dir::metrics::path(dir).display());
     }
     let k = smooth.max(1);
     let points = (0..raw.len())
@@ -117,11 +118,6 @@ fn read_curve(path: &Path, metric: Metric, x: XAxis, smooth: usize) -> Result<Cu
             (raw[i].0, mean)
         })
         .collect();
-    let dir = if path.is_dir() {
-        path
-    } else {
-        path.parent().unwrap_or(path)
-    };
     let label = dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -130,7 +126,7 @@ fn read_curve(path: &Path, metric: Metric, x: XAxis, smooth: usize) -> Result<Cu
 }
 
 /// A TrueType font for the labels (plotters draws no text without one).
-pub(crate) fn load_font() -> Result<&'static [u8]> {
+pub fn load_font() -> Result<&'static [u8]> {
     let mut candidates: Vec<PathBuf> = std::env::var_os("FETCHRL_FONT")
         .map(PathBuf::from)
         .into_iter()

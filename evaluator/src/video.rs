@@ -8,7 +8,24 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+/// Why a video could not be made; each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum VideoError {
+    #[error("{path}: the name must end in .gif or .mp4")]
+    Kind { path: String },
+    #[error(
+        "{path}: an .mp4 video needs ffmpeg on PATH (apt-get install ffmpeg; .gif needs \
+         nothing): {source}"
+    )]
+    NoFfmpeg {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Write { path: String, message: String },
+}
+
+type Result<T> = std::result::Result<T, VideoError>;
 
 /// Frames per second: one frame per env step (dt = 0.04 s).
 const FPS: u16 = 25;
@@ -30,44 +47,74 @@ pub struct Video {
     height: usize,
     /// The previous frame, written once the next one shows whether it ended an episode.
     pending: Option<Vec<u8>>,
+    /// The frame buffer before last, reused for the next frame.
+    spare: Vec<u8>,
     pending_episode: usize,
     pub frames: usize,
     pub render_time: Duration,
     pub encode_time: Duration,
     /// The first failure, kept so the episode loop need not stop mid-episode.
-    error: Option<anyhow::Error>,
+    error: Option<VideoError>,
 }
 
 impl Video {
     /// `.gif` or `.mp4` (needs `ffmpeg` on PATH), by the path's extension.
     pub fn create(path: &Path, width: usize, height: usize) -> Result<Self> {
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        let failed = |e: &dyn std::fmt::Display| VideoError::Write {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        };
         let sink = match ext {
             "gif" => {
-                let file =
-                    File::create(path).with_context(|| format!("creating {}", path.display()))?;
+                let file = File::create(path).map_err(|e| failed(&e))?;
                 let mut enc =
                     gif::Encoder::new(BufWriter::new(file), width as u16, height as u16, &[])
-                        .context("starting the GIF")?;
-                enc.set_repeat(gif::Repeat::Infinite)?;
+                        .map_err(|e| failed(&e))?;
+                enc.set_repeat(gif::Repeat::Infinite)
+                    .map_err(|e| failed(&e))?;
                 Sink::Gif(enc)
             }
             "mp4" => {
                 let mut child = Command::new("ffmpeg")
-                    .args(["-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
-                    .args(["-s", &format!("{width}x{height}"), "-r", &FPS.to_string(), "-i", "-"])
-                    .args(["-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+                    .args([
+                        "-loglevel",
+                        "error",
+                        "-y",
+                        "-f",
+                        "rawvideo",
+                        "-pix_fmt",
+                        "rgb24",
+                    ])
+                    .args([
+                        "-s",
+                        &format!("{width}x{height}"),
+                        "-r",
+                        &FPS.to_string(),
+                        "-i",
+                        "-",
+                    ])
+                    .args([
+                        "-pix_fmt",
+                        "yuv420p",
+                        "-vf",
+                        "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                    ])
                     .arg(path)
                     .stdin(Stdio::piped())
                     .spawn()
-                    .context("an .mp4 video needs ffmpeg on PATH (apt-get install ffmpeg); .gif needs nothing")?;
+                    .map_err(|source| VideoError::NoFfmpeg {
+                        path: path.display().to_string(),
+                        source,
+                    })?;
                 let stdin = child.stdin.take().expect("piped stdin");
                 Sink::Mp4 { child, stdin }
             }
-            _ => bail!(
-                "--video {}: the name must end in .gif or .mp4",
-                path.display()
-            ),
+            _ => {
+                return Err(VideoError::Kind {
+                    path: path.display().to_string(),
+                })
+            }
         };
         Ok(Video {
             sink,
@@ -75,6 +122,7 @@ impl Video {
             width,
             height,
             pending: None,
+            spare: Vec::new(),
             pending_episode: 0,
             frames: 0,
             render_time: Duration::ZERO,
@@ -87,14 +135,17 @@ impl Video {
     pub fn push(&mut self, frame: &[u8], episode: usize, success: bool, rendered_in: Duration) {
         self.render_time += rendered_in;
         self.frames += 1;
-        let mut frame = frame.to_vec();
-        mark(&mut frame, self.width, self.height, success);
+        let mut next = std::mem::take(&mut self.spare);
+        next.clear();
+        next.extend_from_slice(frame);
+        mark(&mut next, self.width, self.height, success);
         if let Some(prev) = self.pending.take() {
             // A new episode began: the previous frame ended the last one and is held.
             let hold = episode != self.pending_episode;
             self.write(&prev, hold);
+            self.spare = prev;
         }
-        self.pending = Some(frame);
+        self.pending = Some(next);
         self.pending_episode = episode;
     }
 
@@ -103,12 +154,12 @@ impl Video {
             return;
         }
         let t = Instant::now();
-        let r: Result<()> = match &mut self.sink {
+        let r: std::result::Result<(), String> = match &mut self.sink {
             Sink::Gif(enc) => {
                 let mut f =
                     gif::Frame::from_rgb_speed(self.width as u16, self.height as u16, frame, 10);
                 f.delay = if hold { HOLD_CS } else { 100 / FPS };
-                enc.write_frame(&f).map_err(Into::into)
+                enc.write_frame(&f).map_err(|e| e.to_string())
             }
             Sink::Mp4 { stdin, .. } => {
                 let copies = if hold {
@@ -118,12 +169,15 @@ impl Video {
                 };
                 (0..copies)
                     .try_for_each(|_| stdin.write_all(frame))
-                    .map_err(Into::into)
+                    .map_err(|e| e.to_string())
             }
         };
         self.encode_time += t.elapsed();
-        if let Err(e) = r {
-            self.error = Some(e.context(format!("writing {}", self.path.display())));
+        if let Err(message) = r {
+            self.error = Some(VideoError::Write {
+                path: self.path.display().to_string(),
+                message,
+            });
         }
     }
 
@@ -135,14 +189,21 @@ impl Video {
         if let Some(e) = self.error.take() {
             return Err(e);
         }
+        let failed = |message: String| VideoError::Write {
+            path: self.path.display().to_string(),
+            message,
+        };
         match self.sink {
             Sink::Gif(enc) => {
-                enc.into_inner()?.flush()?;
+                let mut file = enc.into_inner().map_err(|e| failed(e.to_string()))?;
+                file.flush().map_err(|e| failed(e.to_string()))?;
             }
             Sink::Mp4 { mut child, stdin } => {
                 drop(stdin);
-                let status = child.wait()?;
-                anyhow::ensure!(status.success(), "ffmpeg exited with {status}");
+                let status = child.wait().map_err(|e| failed(e.to_string()))?;
+                if !status.success() {
+                    return Err(failed(format!("ffmpeg exited with {status}")));
+                }
             }
         }
         Ok(self.path)

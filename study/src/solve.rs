@@ -12,8 +12,10 @@ use agents::Algo;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use fetch_env::Task;
-use learner::{EpochMetrics, Preset};
+use run_dir::profile::ProcessProfile;
+use run_dir::EpochMetrics;
 use serde::{Deserialize, Serialize};
+use train_config::Preset;
 
 #[derive(Args)]
 pub struct SolveArgs {
@@ -64,7 +66,7 @@ pub struct SeedOutcome {
     pub why_not: Option<String>,
     /// Where the run's time went (`fetchrl profile`), once its processes had stopped.
     #[serde(default)]
-    pub profile: Vec<crate::profile_cmd::ProcessProfile>,
+    pub profile: Vec<ProcessProfile>,
 }
 
 /// The bench's result (`OUT/solve.json`, or `--json`).
@@ -87,7 +89,7 @@ struct Summary<'a> {
     /// How the medians compare with the published target for this task and algorithm, if any.
     target: Option<Verdict>,
     /// What bounds the median seed's epoch (its profile's busiest phase), and which seed that is.
-    bound: Option<(u64, crate::profile_cmd::Bound)>,
+    bound: Option<(u64, crate::profile::Bound)>,
 }
 
 /// Issue 13's time-to-solve targets on the project's 2 vCPUs: medians over 3 seeds.
@@ -161,20 +163,21 @@ impl Verdict {
     }
 }
 
-pub fn run(args: SolveArgs) -> Result<()> {
+/// Measures every seed of `args` not measured yet, training each with the `fetchrl` binary.
+pub fn run(args: SolveArgs, fetchrl: &Path) -> Result<()> {
     anyhow::ensure!(!args.seeds.is_empty(), "--seeds needs at least one seed");
     anyhow::ensure!(
         args.budget_min > 0.0 && args.budget_min.is_finite(),
         "--budget-min must be positive"
     );
-    let shutdown = crate::roles_cmd::shutdown_flag()?;
+    let shutdown = learner::local::shutdown_flag()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut outcomes = Vec::new();
     for &seed in &args.seeds {
         let dir = args
             .out
-            .join(crate::sweep_cmd::cell_name(args.task, args.algo, seed));
+            .join(run_dir::sweep::cell_name(args.task, args.algo, seed));
         let outcome = match read_outcome(&dir) {
             Some(o) => {
                 eprintln!(
@@ -183,7 +186,7 @@ pub fn run(args: SolveArgs) -> Result<()> {
                 );
                 o
             }
-            None => run_seed(&args, seed, &dir, &shutdown)?,
+            None => run_seed(&args, fetchrl, seed, &dir, &shutdown)?,
         };
         eprintln!("bench solve: {}", describe(&outcome));
         outcomes.push(outcome);
@@ -209,6 +212,7 @@ fn read_outcome(dir: &Path) -> Option<SeedOutcome> {
 /// Trains one seed from scratch until solved, the budget ends or the run does.
 fn run_seed(
     args: &SolveArgs,
+    fetchrl: &Path,
     seed: u64,
     dir: &Path,
     shutdown: &std::sync::atomic::AtomicBool,
@@ -218,7 +222,7 @@ fn run_seed(
         std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))?;
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let run = crate::sweep_cmd::FreshRun {
+    let run = crate::sweep::FreshRun {
         task: args.task,
         algo: args.algo,
         preset: args.preset,
@@ -238,14 +242,18 @@ fn run_seed(
     );
     let started = Instant::now();
     let budget = Duration::from_secs_f64(args.budget_min * 60.0);
-    let mut child =
-        crate::sweep_cmd::spawn_fetchrl(&train, &dir.join("train.out"), &dir.join("train.log"))?;
+    let mut child = learner::local::spawn_fetchrl(
+        fetchrl,
+        &train,
+        &dir.join("train.out"),
+        &dir.join("train.log"),
+    )?;
     let why_not = loop {
         if shutdown.load(std::sync::atomic::Ordering::Relaxed) {
             stop(&mut child);
             bail!("interrupted; seed {seed} starts again when the bench is rerun");
         }
-        if crate::train_cmd::solved(dir) {
+        if learner::local::solved(dir) {
             break None;
         }
         if let Some(status) = child.try_wait()? {
@@ -265,8 +273,8 @@ fn run_seed(
         None => stop_after(&mut child, Duration::from_secs(600))?,
         Some(_) => stop(&mut child),
     }
-    let mut outcome = outcome_of(seed, wall_s, &crate::train_cmd::metrics_of(dir), why_not);
-    outcome.profile = crate::profile_cmd::read(dir).unwrap_or_default();
+    let mut outcome = outcome_of(seed, wall_s, &run_dir::metrics::read_or_none(dir)?, why_not);
+    outcome.profile = run_dir::profile::read(dir).unwrap_or_default();
     let text = serde_json::to_string_pretty(&outcome)?;
     std::fs::write(dir.join("solve.json"), format!("{text}\n"))
         .with_context(|| format!("writing {}", dir.join("solve.json").display()))?;
@@ -369,7 +377,7 @@ fn summarise<'a>(args: &'a SolveArgs, seeds: &'a [SeedOutcome]) -> Summary<'a> {
         worst_wall_s,
         target,
         bound: median_seed(seeds)
-            .and_then(|o| crate::profile_cmd::bound(&o.profile).map(|b| (o.seed, b))),
+            .and_then(|o| crate::profile::bound(&o.profile).map(|b| (o.seed, b))),
     }
 }
 
@@ -451,11 +459,7 @@ fn print_table(s: &Summary) {
         println!("bound (seed {seed}, the median): {b}");
     }
     for o in s.seeds.iter().filter(|o| !o.profile.is_empty()) {
-        println!(
-            "seed {}: {}",
-            o.seed,
-            crate::profile_cmd::headline(&o.profile)
-        );
+        println!("seed {}: {}", o.seed, crate::profile::headline(&o.profile));
     }
 }
 

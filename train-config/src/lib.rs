@@ -1,11 +1,11 @@
 //! Training configuration: presets, a TOML file, and `section.field=value` overrides, resolved in
-//! that order into one typed [`TrainConfig`] (written next to the results).
+//! that order into one typed [`TrainConfig`] (a run's `config.toml`, whose reader and writer are
+//! the `run-dir` crate's).
 
 use agents::{AgentConfig, Algo};
 use fetch_env::{RewardType, Task};
 use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// Named starting points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -43,6 +43,13 @@ impl std::fmt::Display for Preset {
             Preset::Fast => "fast",
         })
     }
+}
+
+/// The overrides in `FETCHRL_SET` (compose, Kubernetes, a sweep's cells), split on whitespace:
+/// applied before the command line's `--set`.
+pub fn env_overrides() -> Vec<String> {
+    let env = std::env::var("FETCHRL_SET").unwrap_or_default();
+    env.split_whitespace().map(str::to_owned).collect()
 }
 
 /// Bounds that catch a typo (an extra zero) rather than a choice.
@@ -105,15 +112,6 @@ impl Default for SolveConfig {
         SolveConfig {
             episodes: 100,
             success: 0.9,
-        }
-    }
-}
-
-impl SolveConfig {
-    pub fn rule(&self) -> evaluator::SolveRule {
-        evaluator::SolveRule {
-            episodes: self.episodes,
-            success: self.success,
         }
     }
 }
@@ -352,11 +350,6 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("the config serialises to TOML")
     }
 
-    /// Writes this config to `path` whole or not at all (see [`write_config_text`]).
-    pub fn write(&self, path: &Path) -> std::io::Result<()> {
-        write_config_text(path, &self.to_toml())
-    }
-
     pub fn validate(&self) -> Result<(), ConfigError> {
         // The agent's checks name its fields; here they get their section.
         self.agent
@@ -564,62 +557,9 @@ fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(),
     Ok(())
 }
 
-/// Writes a run's `config.toml` whole or not at all: the run's other processes poll for the file
-/// (`--wait-config-s`) and hash its text into the run id, so one that read it half written would
-/// fail, or listen on another run's services and never hear the learner. A temporary file beside
-/// it, renamed over it, is never seen partly written.
-pub fn write_config_text(path: &Path, text: &str) -> std::io::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".{}.tmp", std::process::id()));
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// What the evaluator and actors of a run do: poll for config.toml while the learner writes
-    /// it. Every text they read must be a whole config (a plain write, truncating then filling
-    /// the file, shows them empty and partial texts within a few hundred rewrites).
-    #[test]
-    fn a_config_being_written_is_never_read_half_written() {
-        let dir = std::env::temp_dir().join(format!("fetchrl-cfg-w-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("config.toml");
-        let texts: Vec<String> = [Task::Reach, Task::PickAndPlace]
-            .map(|t| TrainConfig::preset(Preset::Fast, t, Algo::Sac).to_toml())
-            .into();
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let writer = {
-            let (path, texts, stop) = (path.clone(), texts.clone(), stop.clone());
-            std::thread::spawn(move || {
-                for i in 0..2_000 {
-                    write_config_text(&path, &texts[i % 2]).unwrap();
-                }
-                stop.store(true, std::sync::atomic::Ordering::Relaxed);
-            })
-        };
-        let mut reads = 0;
-        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-            if let Ok(text) = std::fs::read_to_string(&path) {
-                assert!(
-                    texts.contains(&text),
-                    "read {} bytes of a config",
-                    text.len()
-                );
-                reads += 1;
-            }
-        }
-        writer.join().unwrap();
-        assert!(reads > 0);
-        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
-        assert_eq!(left.len(), 1, "temporary files left behind: {left:?}");
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
 
     #[test]
     fn presets_carry_the_papers_values() {

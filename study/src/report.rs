@@ -11,7 +11,10 @@ use agents::Algo;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use fetch_env::Task;
-use learner::{EpochMetrics, Preset, TrainConfig};
+use run_dir::EpochMetrics;
+use train_config::{Preset, TrainConfig};
+
+pub use crate::median;
 use replay::ReplayConfig;
 
 mod figures;
@@ -42,30 +45,16 @@ pub struct Run {
 
 impl Run {
     fn load(dir: &Path) -> Result<Run> {
-        let cfg_path = dir.join("config.toml");
-        let text = std::fs::read_to_string(&cfg_path)
-            .with_context(|| format!("reading {}", cfg_path.display()))?;
-        let cfg = TrainConfig::from_toml(&text)
-            .with_context(|| format!("parsing {}", cfg_path.display()))?;
-        let path = dir.join("metrics.jsonl");
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let mut epochs = Vec::new();
-        for (i, line) in text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-        {
-            let m: EpochMetrics = serde_json::from_str(line).with_context(|| {
-                format!("{} line {}: not an epoch's metrics", path.display(), i + 1)
-            })?;
-            epochs.push(m);
-        }
+        let tested = match run_dir::eval::read(&run_dir::eval::path(dir)) {
+            Ok(r) => Some((r.success_rate, r.episodes)),
+            Err(e) if e.is_not_found() => None,
+            Err(e) => return Err(e.into()),
+        };
         Ok(Run {
             dir: dir.to_path_buf(),
-            cfg,
-            epochs,
-            eval: crate::sweep_cmd::read_eval(dir),
+            cfg: run_dir::config::read(dir)?,
+            epochs: run_dir::metrics::read(dir)?,
+            eval: tested,
         })
     }
 
@@ -90,31 +79,18 @@ impl Run {
     }
 }
 
-pub fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 /// The runs under `paths`: each path a run directory (has metrics.jsonl) or a directory of them.
 fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
     let mut runs = Vec::new();
     for p in paths {
-        if p.join("metrics.jsonl").is_file() {
+        if run_dir::metrics::path(p).is_file() {
             runs.push(Run::load(p)?);
             continue;
         }
         let mut dirs: Vec<PathBuf> = std::fs::read_dir(p)
             .with_context(|| format!("reading {}", p.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|d| d.join("metrics.jsonl").is_file() && d.join("config.toml").is_file())
+            .filter(|d| run_dir::metrics::path(d).is_file() && run_dir::config::path(d).is_file())
             .collect();
         dirs.sort();
         if dirs.is_empty() {
@@ -650,7 +626,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
     let timed = group(&timed_runs);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let font = crate::plot_cmd::load_font()?;
+    let font = crate::plot::load_font()?;
     plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, font)
         .map_err(|_| anyhow::anyhow!("the font for the figure labels could not be parsed"))?;
 

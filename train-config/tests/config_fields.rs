@@ -4,7 +4,7 @@
 
 use agents::Algo;
 use fetch_env::Task;
-use learner::{Preset, TrainConfig};
+use train_config::{Preset, TrainConfig};
 
 /// Each field and a value out of its range, or `None` with why any well-typed value is valid.
 const FIELDS: &[(&str, Result<&str, &str>)] = &[

@@ -12,7 +12,7 @@ use mlp::io::{mlp_tensors, read_mlp, read_tensor, to_bytes, Tensor};
 use replay::Normalizers;
 use safetensors::SafeTensors;
 
-use crate::SolveCheck;
+use crate::{Error, SolveCheck};
 
 /// The file's name in the run directory.
 pub const FILE: &str = "solved-policy.safetensors";
@@ -39,17 +39,6 @@ impl SolvedAt {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum SolvedError {
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: {what}")]
-    Bad { path: String, what: String },
-}
-
 /// The normaliser's mean and std as actors use them (`norm.{obs,goal}.{mean,std}`), for users
 /// loading a policy elsewhere; the checkpoint writes the same.
 pub fn norm_tensors(norm: &Normalizers) -> Vec<Tensor> {
@@ -72,7 +61,7 @@ pub fn save(
     norm: &Normalizers,
     task: Task,
     at: &SolvedAt,
-) -> Result<(), SolvedError> {
+) -> Result<(), Error> {
     let file = path(run);
     let actor = policy.actor();
     let mut t = mlp_tensors(actor, actor.params(), "actor.");
@@ -84,35 +73,16 @@ pub fn save(
         ("episodes".to_string(), at.episodes.to_string()),
         ("success_rate".to_string(), at.success_rate.to_string()),
     ]);
-    let bytes = to_bytes(&t, Some(meta)).map_err(|e| SolvedError::Bad {
-        path: file.display().to_string(),
-        what: e.to_string(),
-    })?;
-    let tmp = run.join(format!("{FILE}.tmp"));
-    let io = |source| SolvedError::Io {
-        path: tmp.display().to_string(),
-        source,
-    };
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, &file).map_err(io)
+    let bytes = to_bytes(&t, Some(meta)).map_err(|e| Error::bad(&file, e.to_string()))?;
+    crate::write_atomic(&file, &bytes)
 }
 
 /// Loads the run's solved policy into `policy` and `norm` (built for the run's config, so the
 /// shapes must agree) and says which check it passed.
-pub fn load(
-    run: &Path,
-    policy: &mut Policy,
-    norm: &mut Normalizers,
-) -> Result<SolvedAt, SolvedError> {
+pub fn load(run: &Path, policy: &mut Policy, norm: &mut Normalizers) -> Result<SolvedAt, Error> {
     let file = path(run);
-    let bad = |what: String| SolvedError::Bad {
-        path: file.display().to_string(),
-        what,
-    };
-    let bytes = std::fs::read(&file).map_err(|source| SolvedError::Io {
-        path: file.display().to_string(),
-        source,
-    })?;
+    let bad = |what: String| Error::bad(&file, what);
+    let bytes = std::fs::read(&file).map_err(Error::io(&file))?;
     let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
     let meta = header.metadata().clone().unwrap_or_default();
     let field = |k: &str| {
@@ -126,7 +96,7 @@ pub fn load(
             policy.algo()
         )));
     }
-    let number = |k: &str| -> Result<f64, SolvedError> {
+    let number = |k: &str| -> Result<f64, Error> {
         field(k)?
             .parse()
             .map_err(|e| bad(format!("metadata {k}: {e}")))
@@ -186,8 +156,7 @@ mod tests {
 
     #[test]
     fn a_saved_policy_loads_bit_for_bit_and_only_into_its_algorithm() {
-        let run = std::env::temp_dir().join(format!("fetchrl-solved-{}", std::process::id()));
-        std::fs::create_dir_all(&run).unwrap();
+        let run = crate::scratch("solved");
         let at = SolvedAt {
             epoch: 7,
             episodes: 100,
