@@ -12,7 +12,7 @@ use mlp::io::{mlp_tensors, to_bytes, Tensor};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::bench_cmd::RandomBatch;
+use bench::RandomBatch;
 
 #[derive(Subcommand)]
 pub enum DevCommand {

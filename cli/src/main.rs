@@ -6,7 +6,6 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench_cmd;
-mod bench_ingest;
 mod dev_cmd;
 mod env_cmd;
 mod launch;

@@ -48,10 +48,9 @@ impl Drop for Proc {
     }
 }
 
-fn spawn(args: &[String], log: &Path) -> Result<Proc> {
-    let exe = std::env::current_exe().context("locating the fetchrl binary")?;
+fn spawn(fetchrl: &Path, args: &[String], log: &Path) -> Result<Proc> {
     let f = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-    let child = Command::new(exe)
+    let child = Command::new(fetchrl)
         .args(args)
         .stdin(Stdio::null())
         .stdout(f.try_clone()?)
@@ -115,17 +114,18 @@ fn measure(
     })
 }
 
-pub fn run(args: IngestArgs) -> Result<()> {
+/// Runs the ingest bench against a learner of the `fetchrl` binary.
+pub fn run(args: IngestArgs, fetchrl: &Path) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("fetchrl-bench-ingest-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
-    let result = bench(&args, &dir);
+    let result = bench(&args, fetchrl, &dir);
     let _ = std::fs::remove_dir_all(&dir);
     result
 }
 
-fn bench(args: &IngestArgs, dir: &Path) -> Result<()> {
-    let record = crate::bench_cmd::recorded_episode()?;
+fn bench(args: &IngestArgs, fetchrl: &Path, dir: &Path) -> Result<()> {
+    let record = crate::recorded_episode()?;
     let run = dir.join("run");
     let updates = if args.updates == OnOff::On { 40 } else { 0 };
     let mut learner_args: Vec<String> = [
@@ -143,15 +143,12 @@ fn bench(args: &IngestArgs, dir: &Path) -> Result<()> {
         learner_args.extend(["--set".into(), s]);
     }
     learner_args.extend(["--run-dir".into(), run.display().to_string()]);
-    let learner = spawn(&learner_args, &dir.join("learner.log"))?;
+    let learner = spawn(fetchrl, &learner_args, &dir.join("learner.log"))?;
     let pid = learner.0.id();
-    let addr_file = run.join("grpc.addr");
     let deadline = Instant::now() + Duration::from_secs(60);
     let addr = loop {
-        if let Ok(a) = std::fs::read_to_string(&addr_file) {
-            if !a.trim().is_empty() {
-                break a.trim().to_string();
-            }
+        if let Ok(a) = run_dir::addr::read(&run) {
+            break a;
         }
         if Instant::now() > deadline {
             bail!(
@@ -178,6 +175,7 @@ fn bench(args: &IngestArgs, dir: &Path) -> Result<()> {
     let before = measure(&mut status, pid, &flood, args.seconds)?;
     // One real actor process over gRPC, stopped once it delivers: the others must not notice.
     let stalled = spawn(
+        fetchrl,
         &[
             "actor".into(),
             "--learner".into(),
@@ -229,8 +227,7 @@ fn start_ipc_actors(
     if n == 0 {
         return Ok(Vec::new());
     }
-    let text = std::fs::read_to_string(run.join("config.toml"))?;
-    let cfg = learner::TrainConfig::from_toml(&text)?;
+    let cfg = run_dir::config::read(run)?;
     // The learner's run id namespaces its services; the status says it in hex.
     let run_id = u64::from_str_radix(run_id_hex, 16).context("the learner's run id")?;
     let mut threads = Vec::new();
