@@ -1,7 +1,6 @@
 //! The learner-side agent: networks, targets, optimisers, per-thread scratch and RNG — all
 //! training state in one value — with `update(batch) → Metrics`.
 
-use mlp::parallel::sum_into;
 use mlp::{Adam, AdamConfig, Mlp, Threads};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -10,43 +9,83 @@ use rand_pcg::Pcg64;
 use crate::common::{Batch, Metrics, Shard, UpdateNoise};
 use crate::config::{AgentConfig, Algo, ConfigError};
 use crate::policy::Policy;
+use crate::sac::Temperature;
+use crate::update::{Grads, Online, UpdateCtx};
 
 /// Online and target networks with their optimisers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Nets {
     /// DDPG/TD3: tanh-bounded deterministic policy. SAC: `[mean, log_std]` head (identity output).
     pub actor: Mlp,
-    /// DDPG/TD3 only (SAC bootstraps with the current policy).
-    pub actor_target: Option<Mlp>,
     /// One critic for DDPG, two for TD3 and SAC.
     pub critics: Vec<Mlp>,
     pub critic_targets: Vec<Mlp>,
     pub actor_opt: Adam,
     pub critic_opts: Vec<Adam>,
-    /// SAC: log α and its optimiser (one parameter).
-    pub log_alpha: f64,
-    pub alpha_opt: Adam<f64>,
+    /// What the algorithm keeps besides: it says which algorithm the networks are for.
+    pub own: AlgoNets,
 }
 
-/// Gradients of the last update, reduced over threads (also what the PyTorch cross-check compares).
+/// The state only one algorithm keeps.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Grads {
-    pub actor: Vec<f32>,
-    pub critics: Vec<Vec<f32>>,
-    pub log_alpha: f64,
+pub enum AlgoNets {
+    /// DDPG's target actor μ' (a Polyak average of the actor) that its TD target acts with.
+    Ddpg { actor_target: Mlp },
+    /// TD3's target actor, likewise.
+    Td3 { actor_target: Mlp },
+    /// SAC bootstraps with the current policy: no target actor, but an entropy temperature.
+    Sac(Temperature),
 }
 
-/// An agent of any of the three algorithms.
+impl Nets {
+    /// The target actor (DDPG, TD3).
+    pub fn actor_target(&self) -> Option<&Mlp> {
+        match &self.own {
+            AlgoNets::Ddpg { actor_target } | AlgoNets::Td3 { actor_target } => Some(actor_target),
+            AlgoNets::Sac(_) => None,
+        }
+    }
+    pub fn actor_target_mut(&mut self) -> Option<&mut Mlp> {
+        match &mut self.own {
+            AlgoNets::Ddpg { actor_target } | AlgoNets::Td3 { actor_target } => Some(actor_target),
+            AlgoNets::Sac(_) => None,
+        }
+    }
+    /// The entropy temperature (SAC).
+    pub fn temperature(&self) -> Option<&Temperature> {
+        match &self.own {
+            AlgoNets::Sac(t) => Some(t),
+            _ => None,
+        }
+    }
+    pub fn temperature_mut(&mut self) -> Option<&mut Temperature> {
+        match &mut self.own {
+            AlgoNets::Sac(t) => Some(t),
+            _ => None,
+        }
+    }
+    /// The algorithm these networks are for.
+    pub fn algo(&self) -> Algo {
+        match self.own {
+            AlgoNets::Ddpg { .. } => Algo::Ddpg,
+            AlgoNets::Td3 { .. } => Algo::Td3,
+            AlgoNets::Sac(_) => Algo::Sac,
+        }
+    }
+}
+
+/// An agent of any of the three algorithms: all training state in one value.
 pub struct Agent {
-    pub(crate) cfg: AgentConfig,
-    pub(crate) nets: Nets,
-    pub(crate) shards: Vec<Shard>,
-    pub(crate) threads: Threads,
-    pub(crate) grads: Grads,
-    pub(crate) noise: UpdateNoise,
-    pub(crate) rng: Pcg64,
+    cfg: AgentConfig,
+    nets: Nets,
+    /// Each thread's scratch, sized for its share of the batch.
+    shards: Vec<Shard>,
+    threads: Threads,
+    grads: Grads,
+    noise: UpdateNoise,
+    rng: Pcg64,
     /// Updates done so far.
-    pub(crate) updates: u64,
+    updates: u64,
 }
 
 impl Agent {
@@ -66,24 +105,42 @@ impl Agent {
             beta2: cfg.adam_betas.1,
             eps: cfg.adam_eps,
         };
+        let own = match cfg.algo {
+            Algo::Ddpg => AlgoNets::Ddpg {
+                actor_target: actor.clone(),
+            },
+            Algo::Td3 => AlgoNets::Td3 {
+                actor_target: actor.clone(),
+            },
+            Algo::Sac => AlgoNets::Sac(Temperature {
+                log_alpha: cfg.sac.alpha.ln(),
+                opt: Adam::new(adam(cfg.sac.alpha_lr.unwrap_or(cfg.actor_lr)), 1),
+            }),
+        };
         let nets = Nets {
-            actor_target: (cfg.algo != Algo::Sac).then(|| actor.clone()),
             critic_targets: critics.clone(),
             actor_opt: Adam::new(adam(cfg.actor_lr), actor.num_params()),
             critic_opts: critics
                 .iter()
                 .map(|c| Adam::new(adam(cfg.critic_lr), c.num_params()))
                 .collect(),
-            log_alpha: cfg.sac.alpha.ln(),
-            alpha_opt: Adam::new(adam(cfg.sac.alpha_lr.unwrap_or(cfg.actor_lr)), 1),
+            own,
             actor,
             critics,
         };
-        Ok(Self::from_nets(cfg, nets, rng))
+        Self::from_nets(cfg, nets, rng)
     }
 
-    /// An agent around existing networks (checkpoints, cross-checks).
-    pub fn from_nets(cfg: AgentConfig, nets: Nets, rng: Pcg64) -> Self {
+    /// An agent around existing networks (checkpoints, cross-checks); they must be the
+    /// configured algorithm's.
+    pub fn from_nets(cfg: AgentConfig, nets: Nets, rng: Pcg64) -> Result<Self, ConfigError> {
+        if nets.algo() != cfg.algo {
+            return Err(ConfigError(format!(
+                "algo = {} but the networks are {}'s",
+                cfg.algo,
+                nets.algo()
+            )));
+        }
         let threads = Threads::new(cfg.threads);
         let b = cfg.batch_size;
         let shards = (0..cfg.threads)
@@ -102,7 +159,7 @@ impl Agent {
             next: vec![0.0; b * cfg.action_dim],
             current: vec![0.0; b * cfg.action_dim],
         };
-        Agent {
+        Ok(Agent {
             cfg,
             nets,
             shards,
@@ -111,7 +168,7 @@ impl Agent {
             noise,
             rng,
             updates: 0,
-        }
+        })
     }
 
     pub fn config(&self) -> &AgentConfig {
@@ -140,8 +197,8 @@ impl Agent {
         &self.grads
     }
     /// Current entropy temperature (SAC).
-    pub fn alpha(&self) -> f64 {
-        self.nets.log_alpha.exp()
+    pub fn alpha(&self) -> Option<f64> {
+        self.nets.temperature().map(|t| t.log_alpha.exp())
     }
 
     /// Draws this update's noise from the agent's RNG, then updates.
@@ -183,10 +240,36 @@ impl Agent {
             "actions must be batch × action_dim"
         );
         self.updates += 1;
-        match self.cfg.algo {
-            Algo::Ddpg => crate::ddpg::update(self, batch),
-            Algo::Td3 => crate::td3::update(self, batch, noise),
-            Algo::Sac => crate::sac::update(self, batch, noise),
+        let mut ctx = UpdateCtx {
+            cfg: &self.cfg,
+            threads: &self.threads,
+            shards: &mut self.shards,
+            grads: &mut self.grads,
+            update: self.updates,
+        };
+        let Nets {
+            actor,
+            critics,
+            critic_targets,
+            actor_opt,
+            critic_opts,
+            own,
+        } = &mut self.nets;
+        let mut online = Online {
+            actor,
+            critics,
+            critic_targets,
+            actor_opt,
+            critic_opts,
+        };
+        match own {
+            AlgoNets::Ddpg { actor_target } => {
+                crate::ddpg::update(&mut ctx, &mut online, actor_target, batch)
+            }
+            AlgoNets::Td3 { actor_target } => {
+                crate::td3::update(&mut ctx, &mut online, actor_target, batch, noise)
+            }
+            AlgoNets::Sac(t) => crate::sac::update(&mut ctx, &mut online, t, batch, noise),
         }
     }
 
@@ -210,48 +293,6 @@ impl Agent {
             [actor.forward_flops(b), actor.forward_flops(m)],
             [critic.forward_flops(b), critic.forward_flops(m)],
         )
-    }
-
-    /// Sums the shards' gradients for the listed critics into `self.grads`.
-    pub(crate) fn reduce_critics(&mut self, n: usize) {
-        for k in 0..n {
-            sum_into(
-                &mut self.grads.critics[k],
-                self.shards.iter().map(|s| s.g_critic[k].as_slice()),
-            );
-        }
-    }
-    pub(crate) fn reduce_actor(&mut self) {
-        sum_into(
-            &mut self.grads.actor,
-            self.shards.iter().map(|s| s.g_actor.as_slice()),
-        );
-    }
-    pub(crate) fn step_critics(&mut self, n: usize) {
-        for k in 0..n {
-            self.nets.critic_opts[k]
-                .update(self.nets.critics[k].params_mut(), &self.grads.critics[k]);
-        }
-    }
-    pub(crate) fn step_actor(&mut self) {
-        self.nets
-            .actor_opt
-            .update(self.nets.actor.params_mut(), &self.grads.actor);
-    }
-    /// Polyak-averages every target network towards its online network.
-    pub(crate) fn update_targets(&mut self) {
-        let tau = self.cfg.tau;
-        let n = &mut self.nets;
-        if let Some(t) = n.actor_target.as_mut() {
-            mlp::polyak_update(t.params_mut(), n.actor.params(), tau);
-        }
-        for (t, c) in n.critic_targets.iter_mut().zip(&n.critics) {
-            mlp::polyak_update(t.params_mut(), c.params(), tau);
-        }
-    }
-    /// Sums a per-shard statistic.
-    pub(crate) fn stat(&self, f: impl Fn(&crate::common::ShardStats) -> f64) -> f64 {
-        self.shards.iter().map(|s| f(&s.stats)).sum()
     }
 }
 

@@ -1,4 +1,6 @@
-//! Pieces the three algorithms share: the batch, per-thread scratch, critic inputs, TD targets.
+//! Pieces the three algorithms share: the batch, per-thread scratch, critic inputs, TD targets,
+//! and the two steps more than one of them takes — critics regressing onto a target (all three),
+//! and a deterministic actor climbing its critic (DDPG, TD3).
 
 use mlp::{Matmul, Mlp, Workspace};
 use serde::Serialize;
@@ -159,4 +161,109 @@ pub(crate) fn mse_grad(q: &[f32], y: &[f32], batch: usize, d_q: &mut [f32]) -> (
         qs += f64::from(q);
     }
     (sq, qs)
+}
+
+/// The shapes of one update: the batch's rows, the rows the actor's loss takes, and the
+/// observation (with goal) and action widths.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Dims {
+    pub b: usize,
+    pub m: usize,
+    pub s: usize,
+    pub a: usize,
+}
+
+impl Dims {
+    pub fn of(cfg: &crate::AgentConfig) -> Dims {
+        Dims {
+            b: cfg.batch_size,
+            m: cfg.actor_rows(),
+            s: cfg.input_dim,
+            a: cfg.action_dim,
+        }
+    }
+}
+
+/// The critics' step on a shard's `n` rows (`s`, `a`) once `sh.y` holds their TD targets: each
+/// critic regresses onto the same target, loss Σ_k mean over the batch (Q_k(s, a) − y)², its
+/// weight gradients into `sh.g_critic[k]`. Returns the shard's squared errors (summed over the
+/// critics) and the first critic's Q sum.
+pub(crate) fn regress_critics(
+    critics: &[Mlp],
+    sh: &mut Shard,
+    s: &[f32],
+    a: &[f32],
+    n: usize,
+    d: Dims,
+) -> ShardStats {
+    let (b, s_dim, a_dim) = (d.b, d.s, d.a);
+    fill_sa(&mut sh.sa, s, a, s_dim, a_dim, n);
+    let sa = &sh.sa[..n * (s_dim + a_dim)];
+    let mut stats = ShardStats::default();
+    for (k, critic) in critics.iter().enumerate() {
+        let q = critic.forward(sa, n, &mut sh.critic[k]);
+        let (sq, q_sum) = mse_grad(q, &sh.y[..n], b, &mut sh.d_q[k]);
+        stats.critic_loss += sq;
+        if k == 0 {
+            stats.q_sum = q_sum;
+        }
+        critic.backward(
+            sa,
+            n,
+            &mut sh.critic[k],
+            &sh.d_q[k][..n],
+            Some(&mut sh.g_critic[k]),
+            false,
+            None,
+        );
+    }
+    stats
+}
+
+/// A deterministic actor's step on a shard's `n` actor rows `s` (of the batch's `m`): loss
+/// −mean Q(s, μ(s)) + action_l2 · mean(μ(s)²), dQ/da through `critic` without its weight
+/// gradients, the actor's gradients into `sh.g_actor`. Returns the shard's part of the loss,
+/// summed over its rows (the caller divides by `m`).
+pub(crate) fn deterministic_actor(
+    actor: &Mlp,
+    critic: &Mlp,
+    sh: &mut Shard,
+    s: &[f32],
+    n: usize,
+    action_l2: f64,
+    d: Dims,
+) -> f64 {
+    let (m, s_dim, a_dim) = (d.m, d.s, d.a);
+    let l2 = (2.0 * action_l2 / (m * a_dim) as f64) as f32;
+    let pi = actor.forward(s, n, &mut sh.actor);
+    fill_sa(&mut sh.sa, s, pi, s_dim, a_dim, n);
+    let sa = &sh.sa[..n * (s_dim + a_dim)];
+    let q_pi = critic.forward(sa, n, &mut sh.critic[0]);
+    let actor_q: f64 = q_pi.iter().map(|&q| -f64::from(q)).sum();
+    sh.d_q[1][..n].fill(-1.0 / m as f32);
+    critic.backward(
+        sa,
+        n,
+        &mut sh.critic[0],
+        &sh.d_q[1][..n],
+        None,
+        false,
+        Some(&mut sh.d_sa[..n * (s_dim + a_dim)]),
+    );
+    action_grad(&mut sh.d_act, &sh.d_sa, s_dim, a_dim, n);
+    let mut l2_sum = 0.0f64;
+    for (d, &p) in sh.d_act[..n * a_dim].iter_mut().zip(sh.actor.output(n)) {
+        *d += l2 * p;
+        l2_sum += f64::from(p) * f64::from(p);
+    }
+    actor.backward(
+        s,
+        n,
+        &mut sh.actor,
+        &sh.d_act[..n * a_dim],
+        Some(&mut sh.g_actor),
+        false,
+        None,
+    );
+    actor_q + action_l2 * l2_sum / a_dim as f64
 }

@@ -11,8 +11,11 @@ mod ddpg;
 mod policy;
 mod sac;
 mod td3;
+mod update;
 
-pub use agent::{Agent, Grads, Nets};
+pub use agent::{Agent, AlgoNets, Nets};
 pub use common::{Batch, Metrics, UpdateNoise};
 pub use config::{AgentConfig, Algo, ConfigError, SacConfig, Td3Config};
 pub use policy::{ActMode, Policy};
+pub use sac::Temperature;
+pub use update::Grads;

@@ -81,9 +81,11 @@ fn checkpoint_loop(run: &std::path::Path, saves: usize) -> Result<()> {
     Ok(())
 }
 
-fn net_tensors(nets: &Nets, prefix: &str) -> Vec<Tensor> {
+/// The networks under `prefix` (and log α: SAC's, else the fixed one the cross-check's agent
+/// starts from).
+fn net_tensors(nets: &Nets, cfg: &AgentConfig, prefix: &str) -> Vec<Tensor> {
     let mut t = mlp_tensors(&nets.actor, nets.actor.params(), &format!("{prefix}actor."));
-    if let Some(at) = &nets.actor_target {
+    if let Some(at) = nets.actor_target() {
         t.extend(mlp_tensors(
             at,
             at.params(),
@@ -101,7 +103,9 @@ fn net_tensors(nets: &Nets, prefix: &str) -> Vec<Tensor> {
     t.push(Tensor::from_slice(
         format!("{prefix}log_alpha"),
         vec![1],
-        &[nets.log_alpha],
+        &[nets
+            .temperature()
+            .map_or(cfg.sac.alpha.ln(), |t| t.log_alpha)],
     ));
     t
 }
@@ -132,14 +136,14 @@ fn dump(
                 *x += 0.01 * Distribution::<f32>::sample(&StandardNormal, &mut rng);
             }
         };
-        if let Some(t) = nets.actor_target.as_mut() {
+        if let Some(t) = nets.actor_target_mut() {
             jitter(t.params_mut());
         }
         for t in &mut nets.critic_targets {
             jitter(t.params_mut());
         }
     }
-    let mut tensors = net_tensors(agent.nets(), "init.");
+    let mut tensors = net_tensors(agent.nets(), &cfg, "init.");
     let (b, s, a) = (cfg.batch_size, cfg.input_dim, cfg.action_dim);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
     for k in 0..updates {
@@ -198,7 +202,7 @@ fn dump(
             }
         }
     }
-    tensors.extend(net_tensors(agent.nets(), "after."));
+    tensors.extend(net_tensors(agent.nets(), &cfg, "after."));
     let mut meta = HashMap::new();
     meta.insert("config".to_string(), serde_json::to_string(&cfg)?);
     meta.insert("updates".to_string(), updates.to_string());

@@ -35,7 +35,7 @@ fn adam_tensors(name: &str, opt: &Adam) -> [Tensor; 2] {
 pub fn save(trainer: &LearnerCore, run: &Path, actors: &[ActorMark]) -> Result<(), Error> {
     let nets = trainer.agent.nets();
     let mut t: Vec<Tensor> = mlp_tensors(&nets.actor, nets.actor.params(), "actor.");
-    if let Some(at) = &nets.actor_target {
+    if let Some(at) = nets.actor_target() {
         t.extend(mlp_tensors(at, at.params(), "actor_target."));
     }
     for (k, (c, ct)) in nets.critics.iter().zip(&nets.critic_targets).enumerate() {
@@ -46,18 +46,12 @@ pub fn save(trainer: &LearnerCore, run: &Path, actors: &[ActorMark]) -> Result<(
     for (k, o) in nets.critic_opts.iter().enumerate() {
         t.extend(adam_tensors(&format!("critic{k}"), o));
     }
-    // f64 values go in tensors, not JSON, so they round-trip bit for bit.
-    t.push(Tensor::from_slice("log_alpha", vec![1], &[nets.log_alpha]));
-    t.push(Tensor::from_slice(
-        "opt.alpha.m",
-        vec![1],
-        &nets.alpha_opt.m,
-    ));
-    t.push(Tensor::from_slice(
-        "opt.alpha.v",
-        vec![1],
-        &nets.alpha_opt.v,
-    ));
+    if let Some(temp) = nets.temperature() {
+        // f64 values go in tensors, not JSON, so they round-trip bit for bit.
+        t.push(Tensor::from_slice("log_alpha", vec![1], &[temp.log_alpha]));
+        t.push(Tensor::from_slice("opt.alpha.m", vec![1], &temp.opt.m));
+        t.push(Tensor::from_slice("opt.alpha.v", vec![1], &temp.opt.v));
+    }
     let (osum, osq, ocount) = trainer.norm.obs.sums();
     let (gsum, gsq, gcount) = trainer.norm.goal.sums();
     t.push(Tensor::from_slice("norm.obs.sum", vec![osum.len()], osum));
@@ -89,7 +83,7 @@ pub fn save(trainer: &LearnerCore, run: &Path, actors: &[ActorMark]) -> Result<(
         agent_rng: trainer.agent.rng().clone(),
         actor_opt_step: nets.actor_opt.step,
         critic_opt_steps: nets.critic_opts.iter().map(|o| o.step).collect(),
-        alpha_opt_step: nets.alpha_opt.step,
+        alpha_opt_step: nets.temperature().map_or(0, |t| t.opt.step),
         obs_count: ocount,
         goal_count: gcount,
         replay_stored: stored,
@@ -130,7 +124,7 @@ pub fn restore(trainer: &mut LearnerCore, run: &Path) -> Result<(), Error> {
     {
         let nets = trainer.agent.nets_mut();
         read_net(&st, &mut nets.actor, "actor.", &path)?;
-        if let Some(at) = nets.actor_target.as_mut() {
+        if let Some(at) = nets.actor_target_mut() {
             read_net(&st, at, "actor_target.", &path)?;
         }
         for k in 0..nets.critics.len() {
@@ -155,10 +149,13 @@ pub fn restore(trainer: &mut LearnerCore, run: &Path) -> Result<(), Error> {
                 .get(k)
                 .ok_or_else(|| bad(&state_path, "missing critic optimiser step"))?;
         }
-        nets.alpha_opt.m = read_flat(&st, "opt.alpha.m", 1, &path)?;
-        nets.alpha_opt.v = read_flat(&st, "opt.alpha.v", 1, &path)?;
-        nets.alpha_opt.step = state.alpha_opt_step;
-        nets.log_alpha = read_flat::<f64>(&st, "log_alpha", 1, &path)?[0];
+        // (Checkpoints from before each algorithm kept its own state hold these for all three.)
+        if let Some(temp) = nets.temperature_mut() {
+            temp.opt.m = read_flat(&st, "opt.alpha.m", 1, &path)?;
+            temp.opt.v = read_flat(&st, "opt.alpha.v", 1, &path)?;
+            temp.opt.step = state.alpha_opt_step;
+            temp.log_alpha = read_flat::<f64>(&st, "log_alpha", 1, &path)?[0];
+        }
     }
     let od = trainer.norm.obs.size();
     let gd = trainer.norm.goal.size();

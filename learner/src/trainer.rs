@@ -115,7 +115,7 @@ impl Trainer {
     /// last ~1/τ target steps, which moves less from one epoch to the next. `false` for SAC,
     /// which keeps no target actor.
     pub fn use_target_policy(&mut self) -> bool {
-        match self.core.agent.nets().actor_target.as_ref() {
+        match self.core.agent.nets().actor_target() {
             Some(target) => {
                 self.policy.set_weights(target.params());
                 true

@@ -85,7 +85,7 @@ fn checkpoint_then_resume_continues_exactly() {
         assert_eq!(strip_time(&got), strip_time(&want), "{algo}");
         let (a, b) = (resumed.agent().nets(), straight.agent().nets());
         assert!(
-            a.actor == b.actor && a.actor_target == b.actor_target,
+            a.actor == b.actor && a.actor_target() == b.actor_target(),
             "{algo}: actor nets differ"
         );
         assert!(
@@ -97,7 +97,7 @@ fn checkpoint_then_resume_continues_exactly() {
             "{algo}: optimiser state differs"
         );
         assert!(
-            a.log_alpha == b.log_alpha && a.alpha_opt == b.alpha_opt,
+            a.temperature() == b.temperature(),
             "{algo}: temperature differs"
         );
         std::fs::remove_dir_all(&dir).ok();
