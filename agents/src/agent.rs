@@ -1,7 +1,7 @@
 //! The learner-side agent: networks, targets, optimisers, per-thread scratch and RNG — all
 //! training state in one value — with `update(batch) → Metrics`.
 
-use mlp::{Adam, AdamConfig, Mlp, Threads};
+use mlp::{Adam, AdamConfig, F32Kernels, Mlp, Threads};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
@@ -143,9 +143,7 @@ impl Agent {
         }
         let threads = Threads::new(cfg.threads);
         let b = cfg.batch_size;
-        let shards = (0..cfg.threads)
-            .map(|_| Shard::new(&nets.actor, &nets.critics[0], b, cfg.action_dim, cfg.matmul))
-            .collect();
+        let shards = shards(&cfg, &nets, F32Kernels::Auto);
         let grads = Grads {
             actor: vec![0.0; nets.actor.num_params()],
             critics: nets
@@ -169,6 +167,13 @@ impl Agent {
             rng,
             updates: 0,
         })
+    }
+
+    /// The same agent with its f32 products on `kernels` (benchmarks time both the default and
+    /// the other).
+    pub fn with_f32_kernels(mut self, kernels: F32Kernels) -> Self {
+        self.shards = shards(&self.cfg, &self.nets, kernels);
+        self
     }
 
     pub fn config(&self) -> &AgentConfig {
@@ -294,6 +299,15 @@ impl Agent {
             [critic.forward_flops(b), critic.forward_flops(m)],
         )
     }
+}
+
+/// One scratch shard per thread, each for the whole batch (a thread's share never exceeds it).
+fn shards(cfg: &AgentConfig, nets: &Nets, kernels: F32Kernels) -> Vec<Shard> {
+    let (actor, critic) = (&nets.actor, &nets.critics[0]);
+    let b = cfg.batch_size;
+    (0..cfg.threads)
+        .map(|_| Shard::new(actor, critic, b, cfg.action_dim, (cfg.matmul, kernels)))
+        .collect()
 }
 
 /// One update's matmul FLOPs from the actor's (`af`) and critic's (`cf`) forward FLOPs on the

@@ -2,7 +2,7 @@
 //! and the two steps more than one of them takes — critics regressing onto a target (all three),
 //! and a deterministic actor climbing its critic (DDPG, TD3).
 
-use mlp::{Matmul, Mlp, Workspace};
+use mlp::{F32Kernels, Matmul, Mlp, Workspace};
 use serde::Serialize;
 
 /// A training batch, already normalised: row i is (s_i, a_i, r_i, s'_i, γ_i), the goal part of s;
@@ -83,9 +83,15 @@ pub(crate) struct ShardStats {
 }
 
 impl Shard {
-    pub fn new(actor: &Mlp, critic: &Mlp, rows: usize, action_dim: usize, matmul: Matmul) -> Self {
+    pub fn new(
+        actor: &Mlp,
+        critic: &Mlp,
+        rows: usize,
+        action_dim: usize,
+        (matmul, kernels): (Matmul, F32Kernels),
+    ) -> Self {
         let sa_dim = critic.input_dim();
-        let ws = |net: &Mlp| Workspace::new(net, rows).with_matmul(matmul);
+        let ws = |net: &Mlp| Workspace::new(net, rows).with_kernels(matmul, kernels);
         Shard {
             actor: ws(actor),
             actor_aux: ws(actor),

@@ -281,18 +281,18 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     if let Some(h) = hidden {
         cfg.hidden = h;
     }
-    let kernel = mlp::f32_kernel();
+    let kernel = mlp::f32_kernel(mlp::F32Kernels::Auto);
     let mut agent = Agent::new(cfg.clone(), 0)?;
     // The other f32 path beside the engine's choice: matrixmultiply where it runs one of our
     // kernels, ours where it leaves this CPU to matrixmultiply (if the CPU runs one of ours).
-    mlp::set_f32_kernels(if kernel == "matrixmultiply" {
+    let other = if kernel == "matrixmultiply" {
         mlp::F32Kernels::Own
     } else {
         mlp::F32Kernels::Matrixmultiply
-    });
-    let other_kernel = mlp::f32_kernel();
-    let agent_other = (other_kernel != kernel).then(|| Agent::new(cfg.clone(), 0));
-    mlp::set_f32_kernels(mlp::F32Kernels::Auto);
+    };
+    let other_kernel = mlp::f32_kernel(other);
+    let agent_other = (other_kernel != kernel)
+        .then(|| Agent::new(cfg.clone(), 0).map(|a| a.with_f32_kernels(other)));
     let mut agent_other = agent_other.transpose()?;
     // The same update with bf16 products (AMX or AVX512-BF16), where this CPU has them, alongside.
     let mut agent_bf16 = (Matmul::Bf16.effective() == Matmul::Bf16)

@@ -233,7 +233,7 @@ impl Progress for EpochBar {
 /// What the learner's matrix products run as here, in words: `bf16` asks for AMX or
 /// AVX512-BF16, which a CPU with neither replaces with f32.
 pub fn products(asked: mlp::Matmul) -> String {
-    let kernel = mlp::f32_kernel();
+    let kernel = mlp::f32_kernel(mlp::F32Kernels::Auto);
     match (asked, mlp::bf16_kernel()) {
         (mlp::Matmul::Bf16, Some(bf16)) => format!("bf16 products on {bf16}"),
         (mlp::Matmul::Bf16, None) => {

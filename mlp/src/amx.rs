@@ -99,39 +99,24 @@ pub struct Packs {
 /// The entry point both bf16 kernels share ([`gemm_bf16`], `avx512bf16::gemm_bf16`).
 pub(crate) type Bf16Gemm = crate::blocked::GemmFn<Packs>;
 
-/// C = alpha·A·B + beta·C with A and B rounded to bf16 (f32 accumulation), same strided-matrix
-/// contract as `matrixmultiply::sgemm`; beta = 0 means C is not read.
+/// `p`'s product with A and B rounded to bf16 (f32 accumulation); beta = 0 means C is not read.
 ///
 /// # Safety
-/// [`available`] must be true; the pointers and strides must describe matrices inside live
-/// allocations, and C must not alias A or B.
-#[allow(clippy::too_many_arguments)]
+/// [`available`] must be true; `p`'s views must describe matrices inside live allocations, and C
+/// must not alias A or B.
 #[cfg(target_arch = "x86_64")]
-pub unsafe fn gemm_bf16(
-    packs: &mut Packs,
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
+pub unsafe fn gemm_bf16(packs: &mut Packs, p: &crate::Product<f32>) {
+    let (m, k, n) = p.dims();
+    let (alpha, beta) = (p.alpha, p.beta);
+    let (c, rsc, csc) = (p.c.ptr, p.c.rs, p.c.cs);
     // Block counts; M and N blocks rounded up to pairs for the 2×2-tile kernel.
     let mb = m.div_ceil(TILE_M).next_multiple_of(2);
     let nb = n.div_ceil(TILE_N).next_multiple_of(2);
     let kb = k.div_ceil(TILE_K);
     // SAFETY: the caller's contract covers A and B.
     unsafe {
-        pack_a(&mut packs.a, m, k, mb, kb, a, rsa, csa);
-        pack_b(&mut packs.b, k, n, nb, kb, b, rsb, csb);
+        pack_a(&mut packs.a, mb, kb, p.a);
+        pack_b(&mut packs.b, nb, kb, p.b);
     }
     let config = TileConfig::all_16x64();
     let mut acc = [0f32; 4 * TILE_M * TILE_N];
@@ -276,19 +261,11 @@ impl TileConfig {
 /// when they are contiguous.
 ///
 /// # Safety
-/// `a` with strides `rsa`, `csa` must describe an m×k matrix in a live allocation; the CPU must
+/// `a` must describe a matrix in a live allocation; the CPU must
 /// have AVX512-BF16 and AVX512-BW (every AMX-BF16 CPU has, see `detect`).
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn pack_a(
-    buf: &mut Vec<u16>,
-    m: usize,
-    k: usize,
-    mb: usize,
-    kb: usize,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-) {
+pub(crate) unsafe fn pack_a(buf: &mut Vec<u16>, mb: usize, kb: usize, a: crate::MatRef<f32>) {
+    let (m, k, rsa, csa) = (a.rows, a.cols, a.rs, a.cs);
+    let a = a.ptr;
     let len = mb * kb * TILE_ELEMS;
     if buf.len() < len {
         buf.resize(len, 0);
@@ -336,19 +313,11 @@ pub(crate) unsafe fn pack_a(
 /// B (k×n) → `[nb][kb][16 k-pairs][16 n][2]` bf16 (the pair layout `tdpbf16ps` reads), zero-padded.
 ///
 /// # Safety
-/// `b` with strides `rsb`, `csb` must describe a k×n matrix in a live allocation; the CPU must
+/// `b` must describe a matrix in a live allocation; the CPU must
 /// have AVX512-BF16 and AVX512-BW.
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn pack_b(
-    buf: &mut Vec<u16>,
-    k: usize,
-    n: usize,
-    nb: usize,
-    kb: usize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-) {
+pub(crate) unsafe fn pack_b(buf: &mut Vec<u16>, nb: usize, kb: usize, b: crate::MatRef<f32>) {
+    let (k, n, rsb, csb) = (b.rows, b.cols, b.rs, b.cs);
+    let b = b.ptr;
     let len = nb * kb * TILE_ELEMS;
     if buf.len() < len {
         buf.resize(len, 0);
@@ -582,6 +551,7 @@ mod simd {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::{MatMut, MatRef, Product};
     use rand::{Rng, SeedableRng};
 
     #[test]
@@ -680,25 +650,27 @@ pub(crate) mod tests {
                             };
                             // SAFETY: the caller vouches that `gemm` runs here; shapes match
                             // the buffers.
-                            unsafe {
-                                gemm(
-                                    &mut packs,
-                                    m,
-                                    k,
-                                    n,
-                                    alpha,
-                                    a.as_ptr(),
-                                    sa.0 as isize,
-                                    sa.1 as isize,
-                                    b.as_ptr(),
-                                    sb.0 as isize,
-                                    sb.1 as isize,
-                                    beta,
-                                    c.as_mut_ptr(),
-                                    sc.0 as isize,
-                                    sc.1 as isize,
-                                );
-                            }
+                            let view = |ptr, rows, cols, (rs, cs): (usize, usize)| MatRef {
+                                ptr,
+                                rows,
+                                cols,
+                                rs: rs as isize,
+                                cs: cs as isize,
+                            };
+                            let product = Product {
+                                alpha,
+                                a: view(a.as_ptr(), m, k, sa),
+                                b: view(b.as_ptr(), k, n, sb),
+                                beta,
+                                c: MatMut {
+                                    ptr: c.as_mut_ptr(),
+                                    rows: m,
+                                    cols: n,
+                                    rs: sc.0 as isize,
+                                    cs: sc.1 as isize,
+                                },
+                            };
+                            unsafe { gemm(&mut packs, &product) };
                             let want =
                                 to_layout(&reference(m, k, n, &a, sa, &b, sb, alpha, beta, &c0));
                             let worst = c

@@ -34,37 +34,15 @@ pub(crate) fn worth_it(k: usize, n: usize) -> bool {
     k >= 8 && n >= NR / 2
 }
 
-/// C = alpha·A·B + beta·C in f32, the strided-matrix contract of `matrixmultiply::sgemm`;
-/// beta = 0 means C is not read.
+/// `p`'s product in f32 (beta = 0: C is not read).
 ///
 /// # Safety
-/// [`available`] must be true; the pointers and strides must describe matrices inside live
-/// allocations, and C must not alias A or B.
-#[allow(clippy::too_many_arguments)]
+/// [`available`] must be true; `p`'s views must describe matrices inside live allocations, and C
+/// must not alias A or B.
 #[cfg(target_arch = "x86_64")]
-pub unsafe fn gemm_f32(
-    packs: &mut Packs,
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
-    // SAFETY: the caller's contract, with AVX2 and FMA available.
-    unsafe {
-        crate::blocked::gemm::<Avx2>(
-            packs, m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc,
-        )
-    }
+pub unsafe fn gemm_f32(packs: &mut Packs, p: &crate::Product<f32>) {
+    // SAFETY: the caller's contract, with the kernel's instructions available.
+    unsafe { crate::blocked::gemm::<Avx2>(packs, p) }
 }
 
 /// The 6 × 16 register block.

@@ -41,46 +41,29 @@ pub(crate) fn worth_it(m: usize, k: usize, n: usize) -> bool {
     amx::worth_it(m, k, n)
 }
 
-/// C = alpha·A·B + beta·C with A and B rounded to bf16 (f32 accumulation), the strided-matrix
-/// contract of `matrixmultiply::sgemm`; beta = 0 means C is not read.
+/// `p`'s product with A and B rounded to bf16 (f32 accumulation); beta = 0 means C is not read.
 ///
 /// # Safety
-/// [`available`] must be true; the pointers and strides must describe matrices inside live
-/// allocations, and C must not alias A or B.
-#[allow(clippy::too_many_arguments)]
+/// [`available`] must be true; `p`'s views must describe matrices inside live allocations, and C
+/// must not alias A or B.
 #[cfg(target_arch = "x86_64")]
-pub unsafe fn gemm_bf16(
-    packs: &mut Packs,
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
+pub unsafe fn gemm_bf16(packs: &mut Packs, p: &crate::Product<f32>) {
+    let (m, k, n) = p.dims();
     let mb = m.div_ceil(TILE_M);
     // B tiles in pairs, one register each.
     let nb = n.div_ceil(TILE_N).next_multiple_of(2);
     let kb = k.div_ceil(TILE_K);
     // SAFETY: the caller's contract covers A and B, and AVX512-BF16 (`available`).
     unsafe {
-        amx::pack_a(&mut packs.a, m, k, mb, kb, a, rsa, csa);
-        amx::pack_b(&mut packs.b, k, n, nb, kb, b, rsb, csb);
+        amx::pack_a(&mut packs.a, mb, kb, p.a);
+        amx::pack_b(&mut packs.b, nb, kb, p.b);
     }
     let out = Out {
-        c,
-        rsc,
-        csc,
-        alpha,
-        beta,
+        c: p.c.ptr,
+        rsc: p.c.rs,
+        csc: p.c.cs,
+        alpha: p.alpha,
+        beta: p.beta,
     };
     for bi in 0..mb {
         for half in 0..TILE_M / MR {

@@ -12,25 +12,10 @@ pub struct Packs {
     b: Vec<f32>,
 }
 
-/// The entry point every GEMM kernel shares, with its packing buffers `P`: the contract of
-/// `matrixmultiply::sgemm`, plus those buffers.
-pub type GemmFn<P> = unsafe fn(
-    &mut P,
-    usize,
-    usize,
-    usize,
-    f32,
-    *const f32,
-    isize,
-    isize,
-    *const f32,
-    isize,
-    isize,
-    f32,
-    *mut f32,
-    isize,
-    isize,
-);
+use crate::product::{MatRef, Product};
+
+/// The entry point every GEMM kernel shares: its packing buffers `P` and the product.
+pub type GemmFn<P> = unsafe fn(&mut P, &Product<f32>);
 
 /// The entry point our f32 kernels share (`avx2::gemm_f32`, `avx512::gemm_f32`).
 pub type F32Gemm = GemmFn<Packs>;
@@ -138,30 +123,17 @@ impl Out {
     }
 }
 
-/// C = alpha·A·B + beta·C in f32 on kernel `K`, the strided-matrix contract of
-/// `matrixmultiply::sgemm`; beta = 0 means C is not read.
+/// `p`'s product in f32 on kernel `K` (beta = 0: C is not read).
 ///
 /// # Safety
-/// `K`'s instruction set must be available; the pointers and strides must describe matrices
-/// inside live allocations, and C must not alias A or B.
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn gemm<K: Kernel>(
-    packs: &mut Packs,
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
+/// `K`'s instruction set must be available; `p`'s views must describe matrices inside live
+/// allocations, and C must not alias A or B.
+pub(crate) unsafe fn gemm<K: Kernel>(packs: &mut Packs, p: &Product<f32>) {
+    let (m, k, n) = p.dims();
+    let (alpha, beta) = (p.alpha, p.beta);
+    let (a, rsa, csa) = (p.a.ptr, p.a.rs, p.a.cs);
+    let (b, rsb) = (p.b.ptr, p.b.rs);
+    let (c, rsc, csc) = (p.c.ptr, p.c.rs, p.c.cs);
     let (mr, nr) = (K::MR, K::NR);
     let (mp, np) = (m.div_ceil(mr), n.div_ceil(nr));
     let c = Out { c, rsc, csc, m, n };
@@ -175,9 +147,18 @@ pub(crate) unsafe fn gemm<K: Kernel>(
         let a_block = a.offset(k0 as isize * csa);
         // SAFETY: rows k0..k0+kc of B and columns k0..k0+kc of A lie inside the caller's matrices.
         unsafe {
-            let b_block = b.offset(k0 as isize * rsb);
-            pack_b::<K>(&mut packs.b, kc, n, b_block, rsb, csb);
-            pack_a(&mut packs.a, mr, m, kc, full, a_block, rsa, csa);
+            let b_block = MatRef {
+                ptr: b.offset(k0 as isize * rsb),
+                rows: kc,
+                ..p.b
+            };
+            pack_b::<K>(&mut packs.b, b_block);
+            let a_panel = MatRef {
+                ptr: a_block,
+                cols: kc,
+                ..p.a
+            };
+            pack_a(&mut packs.a, mr, full, a_panel);
         }
         // Later k blocks add to what the first wrote.
         let beta = if k0 == 0 { beta } else { 1.0 };
@@ -211,21 +192,13 @@ pub(crate) unsafe fn gemm<K: Kernel>(
     }
 }
 
-/// Panels `first..` of A (m × kc, strides rsa, csa) → `[.][kc][mr]`, zero-padded rows.
+/// Panels `first..` of A (m × kc) → `[.][kc][mr]`, zero-padded rows.
 ///
 /// # Safety
-/// `a` must describe an m × kc matrix inside a live allocation.
-#[allow(clippy::too_many_arguments)]
-unsafe fn pack_a(
-    buf: &mut Vec<f32>,
-    mr: usize,
-    m: usize,
-    kc: usize,
-    first: usize,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-) {
+/// `a` must describe a matrix inside a live allocation.
+unsafe fn pack_a(buf: &mut Vec<f32>, mr: usize, first: usize, a: MatRef<f32>) {
+    let (m, kc, rsa, csa) = (a.rows, a.cols, a.rs, a.cs);
+    let a = a.ptr;
     let len = (m.div_ceil(mr) - first) * kc * mr;
     if buf.len() < len {
         buf.resize(len, 0.0);
@@ -246,20 +219,15 @@ unsafe fn pack_a(
     }
 }
 
-/// B (kc × n, strides rsb, csb) → `[np][kc][NR]`, zero-padded columns. Full panels of a
-/// row-major B are copied NR floats at a time, of a column-major B (Wᵀ) by
-/// [`Kernel::pack_columns`]; the last, narrower panel element by element.
+/// B (kc × n) → `[np][kc][NR]`, zero-padded columns. Full panels of a row-major B are copied
+/// NR floats at a time, of a column-major B (Wᵀ) by [`Kernel::pack_columns`]; the last, narrower
+/// panel element by element.
 ///
 /// # Safety
-/// `b` must describe a kc × n matrix inside a live allocation.
-unsafe fn pack_b<K: Kernel>(
-    buf: &mut Vec<f32>,
-    kc: usize,
-    n: usize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-) {
+/// `b` must describe a matrix inside a live allocation.
+unsafe fn pack_b<K: Kernel>(buf: &mut Vec<f32>, b: MatRef<f32>) {
+    let (kc, n, rsb, csb) = (b.rows, b.cols, b.rs, b.cs);
+    let b = b.ptr;
     let nr = K::NR;
     let len = n.div_ceil(nr) * kc * nr;
     if buf.len() < len {

@@ -18,15 +18,17 @@ mod matmul;
 mod net;
 pub mod optim;
 pub mod parallel;
+mod product;
 mod scalar;
 pub mod skinny;
 
 pub use activation::Activation;
 pub use blocked::F32Gemm;
-pub use matmul::{bf16_kernel, f32_kernel, set_f32_kernels, F32Kernels, Matmul};
+pub use matmul::{bf16_kernel, f32_kernel, F32Kernels, Matmul};
 pub use net::{Layer, Mlp, MlpSpec, Workspace};
 pub use optim::{clip_grad_norm, polyak_update, Adam, AdamConfig};
 pub use parallel::Threads;
+pub use product::{MatMut, MatRef, Product};
 pub use scalar::Scalar;
 
 /// Allocation-free inference for actors: the same forward as training (so outputs are

@@ -3,12 +3,11 @@
 //! times faster, on AVX512-BF16 up to twice).
 
 use std::any::TypeId;
-use std::sync::atomic::{AtomicU8, Ordering};
 
 use serde::{Deserialize, Serialize};
 
-use crate::Scalar;
 use crate::{amx, avx2, avx512, avx512bf16};
+use crate::{Product, Scalar};
 
 /// The arithmetic of a net's matrix products.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -63,30 +62,16 @@ pub fn bf16_kernel() -> Option<&'static str> {
     })
 }
 
-/// Which f32 kernels workspaces made from now on may run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which f32 kernels a workspace may run: a choice each workspace is made with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum F32Kernels {
     /// Ours where they beat matrixmultiply on this kind of CPU (the default; see [`F32Kernel::now`]).
+    #[default]
     Auto,
     /// Ours wherever the CPU has their instructions: for benchmarks that time both.
     Own,
     /// matrixmultiply everywhere: for benchmarks that time both.
     Matrixmultiply,
-}
-
-/// Sets which f32 kernels workspaces made from now on run (process-wide).
-pub fn set_f32_kernels(kernels: F32Kernels) {
-    F32_KERNELS.store(kernels as u8, Ordering::Relaxed);
-}
-
-static F32_KERNELS: AtomicU8 = AtomicU8::new(F32Kernels::Auto as u8);
-
-fn f32_kernels() -> F32Kernels {
-    match F32_KERNELS.load(Ordering::Relaxed) {
-        x if x == F32Kernels::Own as u8 => F32Kernels::Own,
-        x if x == F32Kernels::Matrixmultiply as u8 => F32Kernels::Matrixmultiply,
-        _ => F32Kernels::Auto,
-    }
 }
 
 /// The kernel that runs f32 products of worthwhile size.
@@ -98,7 +83,8 @@ enum F32Kernel {
 }
 
 impl F32Kernel {
-    fn now() -> F32Kernel {
+    /// What `kernels` runs on this CPU.
+    fn now(kernels: F32Kernels) -> F32Kernel {
         let own = if avx512::available() {
             Some(F32Kernel::Avx512)
         } else if avx2::available() {
@@ -106,7 +92,7 @@ impl F32Kernel {
         } else {
             None
         };
-        F32Kernel::choose(f32_kernels(), own, amd_cpu())
+        F32Kernel::choose(kernels, own, amd_cpu())
     }
 
     /// The widest of ours the CPU runs (`own`), unless `kernels` rules them out. `Auto` leaves
@@ -152,9 +138,9 @@ fn cpu_vendor() -> Option<[u8; 12]> {
     }
 }
 
-/// Which kernel f32 products of worthwhile size run on, in workspaces made now.
-pub fn f32_kernel() -> &'static str {
-    match F32Kernel::now() {
+/// Which kernel f32 products of worthwhile size run on in workspaces made with `kernels`.
+pub fn f32_kernel(kernels: F32Kernels) -> &'static str {
+    match F32Kernel::now(kernels) {
         F32Kernel::Avx512 => "AVX-512",
         F32Kernel::Avx2 => "AVX2",
         F32Kernel::Matrixmultiply => "matrixmultiply",
@@ -177,18 +163,18 @@ pub(crate) struct Gemm {
 
 impl Default for Gemm {
     fn default() -> Self {
-        Gemm::new(Matmul::F32)
+        Gemm::new(Matmul::F32, F32Kernels::Auto)
     }
 }
 
 impl Gemm {
-    pub(crate) fn new(kind: Matmul) -> Self {
+    pub(crate) fn new(kind: Matmul, kernels: F32Kernels) -> Self {
         let kind = kind.effective();
         Gemm {
             kind,
             bf16_kernel: (kind == Matmul::Bf16).then(Bf16Kernel::now).flatten(),
-            f32_kernel: F32Kernel::now(),
-            skinny: crate::skinny::available() && f32_kernels() != F32Kernels::Matrixmultiply,
+            f32_kernel: F32Kernel::now(kernels),
+            skinny: crate::skinny::available() && kernels != F32Kernels::Matrixmultiply,
             packs: amx::Packs::default(),
             f32_packs: crate::blocked::Packs::default(),
         }
@@ -198,31 +184,17 @@ impl Gemm {
         self.kind
     }
 
-    /// C = alpha·A·B + beta·C, as [`Scalar::gemm`].
+    /// `p`'s product on the kernel this workspace chose for its shape.
     ///
     /// # Safety
     /// As [`Scalar::gemm`].
-    #[allow(clippy::too_many_arguments)]
     #[inline]
-    pub(crate) unsafe fn run<T: Scalar>(
-        &mut self,
-        m: usize,
-        k: usize,
-        n: usize,
-        alpha: T,
-        a: *const T,
-        rsa: isize,
-        csa: isize,
-        b: *const T,
-        rsb: isize,
-        csb: isize,
-        beta: T,
-        c: *mut T,
-        rsc: isize,
-        csc: isize,
-    ) {
+    pub(crate) unsafe fn run<T: Scalar>(&mut self, p: &Product<T>) {
         #[cfg(target_arch = "x86_64")]
         if TypeId::of::<T>() == TypeId::of::<f32>() {
+            // SAFETY: T is f32 (checked above): the same type behind the reference.
+            let p32 = unsafe { &*(p as *const Product<T>).cast::<Product<f32>>() };
+            let (m, k, n) = p32.dims();
             let bf16 = match self.bf16_kernel {
                 Some(Bf16Kernel::Amx) if amx::worth_it(m, k, n) => {
                     Some(amx::gemm_bf16 as amx::Bf16Gemm)
@@ -233,35 +205,13 @@ impl Gemm {
                 _ => None,
             };
             if let Some(gemm) = bf16 {
-                // SAFETY: T is f32 (checked above), so the casts are identities; `bf16_kernel`
-                // names a kernel only when the CPU has its instructions (and AMX's permission);
-                // the rest is the caller's contract.
-                unsafe {
-                    gemm(
-                        &mut self.packs,
-                        m,
-                        k,
-                        n,
-                        alpha.to_f64() as f32,
-                        a.cast(),
-                        rsa,
-                        csa,
-                        b.cast(),
-                        rsb,
-                        csb,
-                        beta.to_f64() as f32,
-                        c.cast(),
-                        rsc,
-                        csc,
-                    )
-                };
+                // SAFETY: `bf16_kernel` names a kernel only when the CPU has its instructions
+                // (and AMX's permission); the rest is the caller's contract.
+                unsafe { gemm(&mut self.packs, p32) };
                 return;
             }
-        }
-        #[cfg(target_arch = "x86_64")]
-        if TypeId::of::<T>() == TypeId::of::<f32>() {
             // Skinny shapes never pass the bf16 kernels' `worth_it`, so they reach here.
-            let skinny = self.skinny && crate::skinny::shape(m, k, n, csa, rsb, csb, csc).is_some();
+            let skinny = self.skinny && crate::skinny::shape(p32).is_some();
             let own = match self.f32_kernel {
                 _ if skinny => Some(crate::skinny::gemm_f32 as crate::F32Gemm),
                 F32Kernel::Avx512 if avx512::worth_it(k, n) => {
@@ -271,33 +221,14 @@ impl Gemm {
                 _ => None,
             };
             if let Some(gemm) = own {
-                // SAFETY: T is f32 (checked above), so the casts are identities; `f32_kernel`
-                // names a kernel, and `skinny` is set, only when the CPU has its instructions;
-                // the rest is the caller's contract.
-                unsafe {
-                    gemm(
-                        &mut self.f32_packs,
-                        m,
-                        k,
-                        n,
-                        alpha.to_f64() as f32,
-                        a.cast(),
-                        rsa,
-                        csa,
-                        b.cast(),
-                        rsb,
-                        csb,
-                        beta.to_f64() as f32,
-                        c.cast(),
-                        rsc,
-                        csc,
-                    )
-                };
+                // SAFETY: `f32_kernel` names a kernel, and `skinny` is set, only when the CPU has
+                // its instructions; the rest is the caller's contract.
+                unsafe { gemm(&mut self.f32_packs, p32) };
                 return;
             }
         }
         // SAFETY: the caller's contract.
-        unsafe { T::gemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
+        unsafe { T::gemm(p) }
     }
 }
 

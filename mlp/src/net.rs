@@ -6,7 +6,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::matmul::Gemm;
-use crate::{Activation, Matmul, Scalar};
+use crate::{Activation, F32Kernels, MatMut, MatRef, Matmul, Product, Scalar};
 
 /// Shape of an MLP: layer widths from input to output and the activations.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -179,27 +179,17 @@ impl<T: Scalar> Mlp<T> {
             let out = &mut rest[0][..batch * l.fan_out];
             let w = &self.params[l.weight..l.bias];
             let b = &self.params[l.bias..l.bias + l.fan_out];
-            // out = input · Wᵀ: input is batch × in, Wᵀ is read from W (out × in) with swapped strides.
-            // SAFETY: input is batch×fan_in, w is fan_out×fan_in, out is batch×fan_out, all in
-            // bounds by construction; out is a distinct buffer.
-            unsafe {
-                gemm.run(
-                    batch,
-                    l.fan_in,
-                    l.fan_out,
-                    T::ONE,
-                    input.as_ptr(),
-                    l.fan_in as isize,
-                    1,
-                    w.as_ptr(),
-                    1,
-                    l.fan_in as isize,
-                    T::ZERO,
-                    out.as_mut_ptr(),
-                    l.fan_out as isize,
-                    1,
-                );
-            }
+            // out = input · Wᵀ: input is batch × in, Wᵀ is read from W (out × in) transposed.
+            let product = Product::new(
+                T::ONE,
+                MatRef::row_major(input, batch, l.fan_in, l.fan_in),
+                MatRef::row_major(w, l.fan_out, l.fan_in, l.fan_in).t(),
+                T::ZERO,
+                MatMut::row_major(out, batch, l.fan_out),
+            );
+            // SAFETY: the views lie inside their slices (checked as made); out is a distinct
+            // buffer from input and w.
+            unsafe { gemm.run(&product) };
             add_bias_and_activate(out, b, l.act);
         }
         let last = self.layers.len() - 1;
@@ -268,26 +258,15 @@ impl<T: Scalar> Mlp<T> {
                 let (gw, gb) = g[l.weight..l.bias + l.fan_out].split_at_mut(l.fan_in * l.fan_out);
                 let beta = if accumulate { T::ONE } else { T::ZERO };
                 // dW = curᵀ · input: (out × batch) · (batch × in).
-                // SAFETY: cur is batch×fan_out (read transposed), input batch×fan_in, gw
-                // fan_out×fan_in; gw does not alias either.
-                unsafe {
-                    gemm.run(
-                        l.fan_out,
-                        batch,
-                        l.fan_in,
-                        T::ONE,
-                        cur.as_ptr(),
-                        1,
-                        l.fan_out as isize,
-                        input.as_ptr(),
-                        l.fan_in as isize,
-                        1,
-                        beta,
-                        gw.as_mut_ptr(),
-                        l.fan_in as isize,
-                        1,
-                    );
-                }
+                let product = Product::new(
+                    T::ONE,
+                    MatRef::row_major(cur, batch, l.fan_out, l.fan_out).t(),
+                    MatRef::row_major(input, batch, l.fan_in, l.fan_in),
+                    beta,
+                    MatMut::row_major(gw, l.fan_out, l.fan_in),
+                );
+                // SAFETY: the views lie inside their slices; gw aliases neither cur nor input.
+                unsafe { gemm.run(&product) };
                 if !accumulate {
                     gb.fill(T::ZERO);
                 }
@@ -310,25 +289,16 @@ impl<T: Scalar> Mlp<T> {
                 );
                 let w = &self.params[l.weight..l.bias];
                 // dx = cur · W: (batch × out) · (out × in).
-                // SAFETY: shapes as stated; dx is a separate buffer from cur and w.
-                unsafe {
-                    gemm.run(
-                        batch,
-                        l.fan_out,
-                        l.fan_in,
-                        T::ONE,
-                        cur.as_ptr(),
-                        l.fan_out as isize,
-                        1,
-                        w.as_ptr(),
-                        l.fan_in as isize,
-                        1,
-                        T::ZERO,
-                        dx.as_mut_ptr(),
-                        l.fan_in as isize,
-                        1,
-                    );
-                }
+                let product = Product::new(
+                    T::ONE,
+                    MatRef::row_major(cur, batch, l.fan_out, l.fan_out),
+                    MatRef::row_major(w, l.fan_out, l.fan_in, l.fan_in),
+                    T::ZERO,
+                    MatMut::row_major(dx, batch, l.fan_in),
+                );
+                // SAFETY: the views lie inside their slices; dx is a separate buffer from cur
+                // and w.
+                unsafe { gemm.run(&product) };
             }
             if i > 0 {
                 let prev = &self.layers[i - 1];
@@ -404,9 +374,14 @@ impl<T: Scalar> Workspace<T> {
     }
 
     /// The same workspace running its products as `matmul` (falling back to f32 where the CPU
-    /// cannot; [`Workspace::matmul`] says what runs).
-    pub fn with_matmul(mut self, matmul: Matmul) -> Self {
-        self.gemm = Gemm::new(matmul);
+    /// cannot; [`Workspace::matmul`] says what runs), its f32 ones on the default kernels.
+    pub fn with_matmul(self, matmul: Matmul) -> Self {
+        self.with_kernels(matmul, F32Kernels::Auto)
+    }
+
+    /// As [`Workspace::with_matmul`], its f32 products on `f32_kernels` (benchmarks time both).
+    pub fn with_kernels(mut self, matmul: Matmul, f32_kernels: F32Kernels) -> Self {
+        self.gemm = Gemm::new(matmul, f32_kernels);
         self
     }
 

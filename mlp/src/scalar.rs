@@ -31,28 +31,11 @@ pub trait Scalar:
     /// Name of the safetensors dtype.
     const DTYPE: safetensors::Dtype;
 
-    /// C = alpha·A·B + beta·C for row/column-strided matrices A (m×k), B (k×n), C (m×n).
+    /// `p`'s product on matrixmultiply.
     ///
     /// # Safety
-    /// The pointers and strides must describe matrices inside live allocations, and C must not
-    /// alias A or B.
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn gemm(
-        m: usize,
-        k: usize,
-        n: usize,
-        alpha: Self,
-        a: *const Self,
-        rsa: isize,
-        csa: isize,
-        b: *const Self,
-        rsb: isize,
-        csb: isize,
-        beta: Self,
-        c: *mut Self,
-        rsc: isize,
-        csc: isize,
-    );
+    /// `p`'s views must describe matrices inside live allocations, and C must not alias A or B.
+    unsafe fn gemm(p: &crate::Product<Self>);
 }
 
 macro_rules! impl_scalar {
@@ -94,24 +77,16 @@ macro_rules! impl_scalar {
                 <$t>::min(self, o)
             }
             #[inline]
-            unsafe fn gemm(
-                m: usize,
-                k: usize,
-                n: usize,
-                alpha: Self,
-                a: *const Self,
-                rsa: isize,
-                csa: isize,
-                b: *const Self,
-                rsb: isize,
-                csb: isize,
-                beta: Self,
-                c: *mut Self,
-                rsc: isize,
-                csc: isize,
-            ) {
+            unsafe fn gemm(p: &crate::Product<Self>) {
+                let (m, k, n) = p.dims();
+                let (a, b, c) = (p.a, p.b, p.c);
                 // SAFETY: forwarded from the caller's contract.
-                unsafe { $gemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
+                unsafe {
+                    $gemm(
+                        m, k, n, p.alpha, a.ptr, a.rs, a.cs, b.ptr, b.rs, b.cs, p.beta, c.ptr,
+                        c.rs, c.cs,
+                    )
+                }
             }
         }
     };

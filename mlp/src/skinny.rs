@@ -30,19 +30,11 @@ pub(crate) enum Shape {
 
 /// The shape this product runs as here, or None for the blocked kernels. Not a function of `m`
 /// for dots, which are checked first: a forward product is dots or not whatever its batch.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn shape(
-    m: usize,
-    k: usize,
-    n: usize,
-    csa: isize,
-    rsb: isize,
-    csb: isize,
-    csc: isize,
-) -> Option<Shape> {
-    if n < SKINNY && csa == 1 && rsb == 1 {
+pub(crate) fn shape<T>(p: &crate::Product<T>) -> Option<Shape> {
+    let (m, k, n) = p.dims();
+    if n < SKINNY && p.a.cs == 1 && p.b.rs == 1 {
         Some(Shape::Dots)
-    } else if (m < SKINNY || k < SKINNY) && csb == 1 && csc == 1 {
+    } else if (m < SKINNY || k < SKINNY) && p.b.cs == 1 && p.c.cs == 1 {
         Some(Shape::Rows)
     } else {
         None
@@ -54,51 +46,19 @@ pub fn available() -> bool {
     crate::avx2::available()
 }
 
-/// C = alpha·A·B + beta·C, the strided-matrix contract of `matrixmultiply::sgemm` (beta = 0: C is
-/// not read): the skinny shapes here, any other on matrixmultiply. The packs are unused; the
-/// signature is the f32 kernels' so the same tests run it.
+/// `product` (beta = 0: C is not read): the skinny shapes here, any other on matrixmultiply. The
+/// packs are unused; the signature is the f32 kernels' so the same tests run it.
 ///
 /// # Safety
-/// [`available`] must be true; the pointers and strides must describe matrices inside live
+/// [`available`] must be true; `product`'s views must describe matrices inside live
 /// allocations, and C must not alias A or B.
-#[allow(clippy::too_many_arguments)]
 #[cfg(target_arch = "x86_64")]
-pub unsafe fn gemm_f32(
-    _packs: &mut crate::blocked::Packs,
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
-    let p = Product {
-        m,
-        k,
-        n,
-        alpha,
-        a,
-        rsa,
-        csa,
-        b,
-        rsb,
-        csb,
-        beta,
-        c,
-        rsc,
-        csc,
-    };
+pub unsafe fn gemm_f32(_packs: &mut crate::blocked::Packs, product: &crate::Product<f32>) {
+    let n = product.b.cols;
+    let p = Product::of(product);
     // SAFETY: the caller's contract; AVX2 + FMA available.
     unsafe {
-        match shape(m, k, n, csa, rsb, csb, csc) {
+        match shape(product) {
             Some(Shape::Dots) => match n {
                 1 => simd::dots::<1>(&p),
                 2 => simd::dots::<2>(&p),
@@ -110,14 +70,12 @@ pub unsafe fn gemm_f32(
                 _ => {}
             },
             Some(Shape::Rows) => simd::rows(&p),
-            None => {
-                matrixmultiply::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
-            }
+            None => <f32 as crate::Scalar>::gemm(product),
         }
     }
 }
 
-/// One product's operands, as the contract gives them.
+/// One product's operands, flat: what the loops below read.
 pub(crate) struct Product {
     pub m: usize,
     pub k: usize,
@@ -136,6 +94,26 @@ pub(crate) struct Product {
 }
 
 impl Product {
+    fn of(p: &crate::Product<f32>) -> Product {
+        let (m, k, n) = p.dims();
+        Product {
+            m,
+            k,
+            n,
+            alpha: p.alpha,
+            a: p.a.ptr,
+            rsa: p.a.rs,
+            csa: p.a.cs,
+            b: p.b.ptr,
+            rsb: p.b.rs,
+            csb: p.b.cs,
+            beta: p.beta,
+            c: p.c.ptr,
+            rsc: p.c.rs,
+            csc: p.c.cs,
+        }
+    }
+
     /// alpha·sum + beta·C[i, j] into C[i, j] (C not read when beta = 0).
     ///
     /// # Safety

@@ -3,7 +3,7 @@
 //! of the kernels' 12 × 32 and 6 × 16 blocks; k longer than one packed block; alpha, beta 0 and
 //! not).
 
-use mlp::{avx2, avx512, skinny};
+use mlp::{avx2, avx512, skinny, MatMut, MatRef, Product};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -25,6 +25,16 @@ impl Strided {
         let len = (rows.max(1) - 1) as isize * rs + (cols.max(1) - 1) as isize * cs + 1;
         let data = (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
         Strided { data, rs, cs }
+    }
+
+    fn view(&self, rows: usize, cols: usize) -> MatRef<f32> {
+        MatRef {
+            ptr: self.data.as_ptr(),
+            rows,
+            cols,
+            rs: self.rs,
+            cs: self.cs,
+        }
     }
 
     fn at(&self, i: usize, j: usize) -> f32 {
@@ -65,25 +75,20 @@ fn check(
     let before: Vec<f32> = c.data.clone();
     let mut packs = avx512::Packs::default();
     // SAFETY: available() was checked by the caller; the strides describe matrices inside `data`.
-    unsafe {
-        gemm(
-            &mut packs,
-            m,
-            k,
-            n,
-            alpha,
-            a.data.as_ptr(),
-            a.rs,
-            a.cs,
-            b.data.as_ptr(),
-            b.rs,
-            b.cs,
-            beta,
-            c.data.as_mut_ptr(),
-            c.rs,
-            c.cs,
-        )
+    let product = Product {
+        alpha,
+        a: a.view(m, k),
+        b: b.view(k, n),
+        beta,
+        c: MatMut {
+            ptr: c.data.as_mut_ptr(),
+            rows: m,
+            cols: n,
+            rs: c.rs,
+            cs: c.cs,
+        },
     };
+    unsafe { gemm(&mut packs, &product) };
     let mut touched = vec![false; c.data.len()];
     for i in 0..m {
         for j in 0..n {
@@ -233,25 +238,14 @@ fn skinny_dots_give_a_row_the_same_bits_at_any_batch() {
         let mut c = vec![0.0f32; rows * n];
         let mut packs = avx512::Packs::default();
         // SAFETY: AVX2 + FMA checked; a is rows × k, w is n × k read as k × n, c is rows × n.
-        unsafe {
-            skinny::gemm_f32(
-                &mut packs,
-                rows,
-                k,
-                n,
-                1.0,
-                a.as_ptr(),
-                k as isize,
-                1,
-                w.as_ptr(),
-                1,
-                k as isize,
-                0.0,
-                c.as_mut_ptr(),
-                n as isize,
-                1,
-            )
-        };
+        let product = Product::new(
+            1.0,
+            MatRef::row_major(a, rows, k, k),
+            MatRef::row_major(&w, n, k, k).t(),
+            0.0,
+            MatMut::row_major(&mut c, rows, n),
+        );
+        unsafe { skinny::gemm_f32(&mut packs, &product) };
         c
     };
     let all = run(m, &a);
