@@ -293,7 +293,7 @@ impl Agent {
     pub fn update_flops(&self) -> u64 {
         let (b, m) = (self.cfg.batch_size, self.cfg.actor_rows());
         let (actor, critic) = (&self.nets.actor, &self.nets.critics[0]);
-        update_flops_of(
+        crate::config::update_flops_of(
             &self.cfg,
             [actor.forward_flops(b), actor.forward_flops(m)],
             [critic.forward_flops(b), critic.forward_flops(m)],
@@ -308,23 +308,4 @@ fn shards(cfg: &AgentConfig, nets: &Nets, kernels: F32Kernels) -> Vec<Shard> {
     (0..cfg.threads)
         .map(|_| Shard::new(actor, critic, b, cfg.action_dim, (cfg.matmul, kernels)))
         .collect()
-}
-
-/// One update's matmul FLOPs from the actor's (`af`) and critic's (`cf`) forward FLOPs on the
-/// whole batch (`[0]`) and on the actor's rows (`[1]`, [`AgentConfig::actor_rows`]).
-/// The first layer's input gradient is never needed; that small saving is ignored here.
-pub(crate) fn update_flops_of(cfg: &AgentConfig, af: [u64; 2], cf: [u64; 2]) -> u64 {
-    // The actor phase: actor fwd/bwd(w) + critic fwd/bwd(input), on the actor's rows.
-    let actor_phase = 3 * af[1] + 2 * cf[1];
-    let (af, cf) = (af[0], cf[0]);
-    match cfg.algo {
-        // target actor + target critic + critic fwd/bwd(w), then the actor phase
-        Algo::Ddpg => af + cf + 3 * cf + actor_phase,
-        // critic phase: target actor, 2 target critics, 2 critics fwd/bwd(w); the actor phase
-        // every policy_delay
-        Algo::Td3 => af + 2 * cf + 2 * 3 * cf + actor_phase / cfg.td3.policy_delay as u64,
-        // critic phase: actor on s', 2 target critics, 2 critics fwd/bwd(w); actor phase: actor
-        // fwd/bwd(w), 2 critics fwd/bwd(input)
-        Algo::Sac => af + 2 * cf + 2 * 3 * cf + 3 * af + 2 * 2 * cf,
-    }
 }

@@ -14,6 +14,7 @@ use transport::wire::StatusRecord;
 use crate::train_cmd::{cores, prepare_run, TrainArgs};
 
 pub fn train_distributed(args: &TrainArgs) -> Result<()> {
+    crate::train_cmd::check_resume(args)?;
     let started = Instant::now();
     let actors = args
         .actors

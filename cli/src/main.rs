@@ -79,7 +79,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Env { command } => env_cmd::run(command),
         Command::Bench { command } => bench_cmd::run(command),
-        Command::Train(args) => train_cmd::train(args),
+        Command::Train(args) if args.single_process => train_cmd::train_single(args),
+        Command::Train(args) => launch::train_distributed(&args),
         Command::Eval(args) => train_cmd::eval(args),
         Command::Plot(args) => study::plot::run(args),
         Command::Sweep(args) => fetchrl_exe().and_then(|exe| study::sweep::run(args, &exe)),

@@ -1,6 +1,6 @@
 //! `fetchrl train` and `fetchrl eval`: their arguments, the run's config resolved and written,
 //! and what they print. The training itself is the learner crate's: a local run of processes
-//! (`learner::local`, by way of [`crate::launch`]) or one process (`learner::solo`).
+//! (`learner::local`, by way of `launch`) or one process (`learner::solo`).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -105,14 +105,18 @@ pub fn cores() -> usize {
         .unwrap_or(1)
 }
 
-pub fn train(args: TrainArgs) -> Result<()> {
+/// `--resume` takes the run's own config: nothing to layer over it.
+pub fn check_resume(args: &TrainArgs) -> Result<()> {
     anyhow::ensure!(
         args.resume.is_none() || (args.spec.config.is_none() && args.spec.overrides.is_empty()),
         "--resume continues a run with its own config.toml: drop --config and --set"
     );
-    if !args.single_process {
-        return crate::launch::train_distributed(&args);
-    }
+    Ok(())
+}
+
+/// `train --single-process`: env, replay and updates in this one process.
+pub fn train_single(args: TrainArgs) -> Result<()> {
+    check_resume(&args)?;
     let assets = Assets::locate()?;
     let (mut trainer, run) = match &args.resume {
         Some(run) => {

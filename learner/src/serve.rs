@@ -6,169 +6,27 @@
 //! once the queue is full, actors wait (they never drop). When no update is owed it waits for
 //! data. So the ratio — and the results — do not depend on how many actors run.
 
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use actor::weights::algo_code;
-use transport::wire::{EpochStats, WeightsRecord};
+use transport::wire::WeightsRecord;
 use transport::IpcConfig;
 
 mod actors;
 mod lag;
+mod remote;
+mod report;
 mod source;
 mod state;
 mod status;
 mod versions;
 
+pub use report::{LearnerTimes, Refusals, ServeOptions, ServeReport};
 use state::LearnerState;
 
 use crate::core::LearnerCore;
-use crate::{checkpoint, Error, TrainConfig};
-
-/// How the learner process runs.
-#[derive(Debug, Clone)]
-pub struct ServeOptions {
-    pub run_dir: PathBuf,
-    pub ipc: IpcConfig,
-    /// Updates between weight broadcasts (default: one cycle = `updates_per_episode`).
-    pub broadcast_every: u64,
-    /// How long to wait for the evaluator's verdict on the last epoch before exiting.
-    pub final_eval_timeout: Duration,
-    /// When the configured gRPC address is taken, serve on a free port of the same host instead
-    /// (written to `grpc.addr`): for local runs side by side, which would otherwise race for the
-    /// default port. Off for a learner that remote actors find at a fixed address.
-    pub grpc_fallback: bool,
-    /// The core was restored from the run's checkpoint: so is the learner's view of its actors.
-    pub resumed: bool,
-}
-
-/// Counts of refused input, by reason class.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Refusals {
-    pub rejected: u64,
-    pub dropped: u64,
-}
-
-/// What the learner did.
-#[derive(Debug, Clone, Default)]
-pub struct ServeReport {
-    /// (epoch, success rate) from the evaluator, in arrival order.
-    pub history: Vec<(u32, f64)>,
-    pub epochs: usize,
-    pub episodes: u64,
-    pub updates: u64,
-    pub refusals: Refusals,
-    pub last_success: Option<f64>,
-    pub weight_version: u64,
-    /// Checkpoints that could not be written (a full disk): said, counted, training went on.
-    pub checkpoint_failures: u64,
-    /// The epoch of the last checkpoint written, and whether the last attempt failed.
-    pub last_checkpoint_epoch: Option<usize>,
-    pub last_checkpoint_failed: bool,
-    /// The epochs this learner started from (a restarted or resumed learner starts past 0) and
-    /// ended at.
-    pub first_epoch: usize,
-    pub last_epoch: usize,
-    pub times: LearnerTimes,
-}
-
-/// Where the learner's time went over its life (`fetchrl profile`).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LearnerTimes {
-    /// Gradient updates (sampling the replay batch included).
-    pub updates: Duration,
-    /// Taking episodes from the actors and storing them with HER.
-    pub ingest: Duration,
-    /// Broadcasting weights, publishing status, taking evaluations, checkpoints.
-    pub housekeeping: Duration,
-    /// No update owed and no episode waiting: waiting for the actors.
-    pub idle: Duration,
-    /// After the last epoch: waiting for the evaluator's verdict, saying goodbye.
-    pub closing: Duration,
-    pub total: Duration,
-}
-
-impl ServeReport {
-    /// This life's line of the run's profile, phase by phase.
-    pub fn life(&self) -> run_dir::profile::Life {
-        let t = &self.times;
-        run_dir::profile::Life::new("learner", (self.first_epoch, self.last_epoch), t.total)
-            .phase("updates", t.updates)
-            .phase("ingest (episodes into the HER replay)", t.ingest)
-            .phase(
-                "broadcasts, status, evaluations, checkpoints",
-                t.housekeeping,
-            )
-            .phase("idle: no update owed, no episode waiting", t.idle)
-            .phase("after the last epoch", t.closing)
-    }
-}
-
-/// Saves a checkpoint: the one way a serving learner writes one (periodic, on stop, asked for
-/// over gRPC), always with where each actor's sequence stands. A failure (a full disk) leaves the
-/// previous one intact: it is said and counted, and training goes on; the next checkpoint tries
-/// again. The error is returned for a caller that must answer with it.
-pub(crate) fn save_checkpoint(
-    core: &LearnerCore,
-    run_dir: &Path,
-    actors: &[run_dir::ActorMark],
-    report: &mut ServeReport,
-) -> Result<(), Error> {
-    let epoch = core.counters().epoch;
-    let saved = checkpoint::save(core, run_dir, actors);
-    match &saved {
-        Ok(()) => {
-            report.last_checkpoint_epoch = Some(epoch);
-            report.last_checkpoint_failed = false;
-        }
-        Err(e) => {
-            report.checkpoint_failures += 1;
-            report.last_checkpoint_failed = true;
-            let kept = report.last_checkpoint_epoch.map_or(
-                "there is no earlier checkpoint of this session".to_string(),
-                |ep| format!("the checkpoint of epoch {ep} is intact"),
-            );
-            eprintln!("learner: checkpoint at epoch {epoch} failed: {e}; {kept}; training goes on");
-        }
-    }
-    saved
-}
-
-pub(crate) fn weights_record(
-    core: &LearnerCore,
-    run_id: u64,
-    version: u64,
-    epoch: u32,
-    stop: bool,
-    stats: EpochStats,
-    out: &mut WeightsRecord,
-) {
-    let nets = core.agent().nets();
-    let norm = core.normalizers();
-    out.run_id = run_id;
-    out.version = version;
-    out.algo = algo_code(core.config().agent.algo);
-    out.updates = core.agent().updates();
-    out.epoch = epoch;
-    out.stop = stop;
-    out.sizes.clear();
-    out.sizes
-        .extend(nets.actor.spec().sizes.iter().map(|&s| s as u32));
-    out.params.clear();
-    out.params.extend_from_slice(nets.actor.params());
-    for (dst, src) in [
-        (&mut out.obs_mean, norm.obs.mean()),
-        (&mut out.obs_std, norm.obs.std()),
-        (&mut out.goal_mean, norm.goal.mean()),
-        (&mut out.goal_std, norm.goal.std()),
-    ] {
-        dst.clear();
-        dst.extend_from_slice(src);
-    }
-    out.stats = stats;
-}
+use crate::{Error, TrainConfig};
 
 /// Bytes of the weights record of a run's actor network (sizes the shared-memory slots; every
 /// process computes the same from config.toml).
@@ -302,61 +160,4 @@ pub fn serve(
     report.last_epoch = last_epoch;
     report.times = times;
     Ok(report)
-}
-
-/// Starts the gRPC server when configured (`write_grpc_addr` publishes its address).
-pub(crate) fn start_grpc(
-    cfg: &TrainConfig,
-    opts: &ServeOptions,
-    shape: &replay::EpisodeShape,
-) -> Result<Option<(grpc::StatusServer, std::sync::mpsc::Receiver<grpc::Control>)>, Error> {
-    let run_dir = &opts.run_dir;
-    if !cfg.grpc.enabled {
-        return Ok(None);
-    }
-    let bind: std::net::SocketAddr =
-        cfg.grpc.bind.parse().map_err(|_| {
-            Error::Config(format!("grpc.bind = {:?} is not HOST:PORT", cfg.grpc.bind))
-        })?;
-    let token = cfg.grpc.token()?;
-    let tls = match (&cfg.grpc.tls_cert, &cfg.grpc.tls_key) {
-        (Some(cert), Some(key)) => Some(grpc::TlsFiles {
-            cert: cert.into(),
-            key: key.into(),
-        }),
-        _ => None,
-    };
-    let remote = grpc::RemoteOptions {
-        queue: cfg.transport.episode_queue,
-        max_record: transport::wire::episode_len(shape),
-    };
-    let started = match grpc::StatusServer::start(bind, token.clone(), remote, tls.clone()) {
-        Err(grpc::ServerError::Bind { source, .. })
-            if opts.grpc_fallback
-                && bind.port() != 0
-                && source.kind() == std::io::ErrorKind::AddrInUse =>
-        {
-            eprintln!(
-                "learner: gRPC port {bind} is in use (another run?): serving on a free port; \
-                 `fetchrl status --run-dir {}` finds it",
-                run_dir.display()
-            );
-            let free = std::net::SocketAddr::new(bind.ip(), 0);
-            grpc::StatusServer::start(free, token, remote, tls)
-        }
-        other => other,
-    };
-    let (server, control) = started.map_err(|e| Error::Grpc(e.to_string()))?;
-    Ok(Some((server, control)))
-}
-
-/// Writes the bound address to `run_dir/grpc.addr`: only once the first status is filled, since
-/// whoever reads the file may ask for the status (and the run id in it) at once.
-pub(crate) fn write_grpc_addr(
-    run_dir: &std::path::Path,
-    addr: std::net::SocketAddr,
-) -> Result<(), Error> {
-    run_dir::addr::write(run_dir, addr)?;
-    eprintln!("learner: gRPC status on {addr}");
-    Ok(())
 }

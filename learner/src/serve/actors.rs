@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use super::Refusals;
+use super::report::Refusals;
 use run_dir::ActorMark;
 use transport::TransportKind;
 

@@ -2,7 +2,10 @@
 //! what it publishes, and the counts it reports. `serve` drives it; each method is one thing the
 //! learner does (update, ingest, end an epoch, broadcast, tell its status, obey a control call).
 
+use std::path::Path;
 use std::time::{Duration, Instant};
+
+use actor::weights::algo_code;
 
 use replay::EpisodeShape;
 use transport::wire::{EpisodeRecord, EpochStats, RunState, WeightsRecord};
@@ -10,12 +13,11 @@ use transport::{Ipc, TransportKind};
 
 use super::actors::{count_stored, list_actor_episodes, track_actor, ActorSeen};
 use super::lag::PolicyLag;
+use super::remote::{start_grpc, write_grpc_addr};
+use super::report::{ServeOptions, ServeReport};
 use super::source::{Arrival, EpisodeSource, Ingested, IpcSource, RemoteSource};
 use super::status::{drain_evals, fill_status, publish_status, GrpcView, Rates};
 use super::versions::VersionLease;
-use super::{
-    save_checkpoint, start_grpc, weights_record, write_grpc_addr, ServeOptions, ServeReport,
-};
 use crate::core::{EpochLosses, LearnerCore};
 use crate::{checkpoint, Error, TrainConfig};
 
@@ -456,4 +458,68 @@ impl<'o> LearnerState<'o> {
         }
         self.report
     }
+}
+
+/// Saves a checkpoint: the one way a serving learner writes one (periodic, on stop, asked for
+/// over gRPC), always with where each actor's sequence stands. A failure (a full disk) leaves the
+/// previous one intact: it is said and counted, and training goes on; the next checkpoint tries
+/// again. The error is returned for a caller that must answer with it.
+fn save_checkpoint(
+    core: &LearnerCore,
+    run_dir: &Path,
+    actors: &[run_dir::ActorMark],
+    report: &mut ServeReport,
+) -> Result<(), Error> {
+    let epoch = core.counters().epoch;
+    let saved = checkpoint::save(core, run_dir, actors);
+    match &saved {
+        Ok(()) => {
+            report.last_checkpoint_epoch = Some(epoch);
+            report.last_checkpoint_failed = false;
+        }
+        Err(e) => {
+            report.checkpoint_failures += 1;
+            report.last_checkpoint_failed = true;
+            let kept = report.last_checkpoint_epoch.map_or(
+                "there is no earlier checkpoint of this session".to_string(),
+                |ep| format!("the checkpoint of epoch {ep} is intact"),
+            );
+            eprintln!("learner: checkpoint at epoch {epoch} failed: {e}; {kept}; training goes on");
+        }
+    }
+    saved
+}
+
+fn weights_record(
+    core: &LearnerCore,
+    run_id: u64,
+    version: u64,
+    epoch: u32,
+    stop: bool,
+    stats: EpochStats,
+    out: &mut WeightsRecord,
+) {
+    let nets = core.agent().nets();
+    let norm = core.normalizers();
+    out.run_id = run_id;
+    out.version = version;
+    out.algo = algo_code(core.config().agent.algo);
+    out.updates = core.agent().updates();
+    out.epoch = epoch;
+    out.stop = stop;
+    out.sizes.clear();
+    out.sizes
+        .extend(nets.actor.spec().sizes.iter().map(|&s| s as u32));
+    out.params.clear();
+    out.params.extend_from_slice(nets.actor.params());
+    for (dst, src) in [
+        (&mut out.obs_mean, norm.obs.mean()),
+        (&mut out.obs_std, norm.obs.std()),
+        (&mut out.goal_mean, norm.goal.mean()),
+        (&mut out.goal_std, norm.goal.std()),
+    ] {
+        dst.clear();
+        dst.extend_from_slice(src);
+    }
+    out.stats = stats;
 }

@@ -6,7 +6,7 @@ use std::time::Instant;
 use transport::wire::{EvalRecord, RunState, StatusRecord};
 
 use super::actors::ActorSeen;
-use super::ServeReport;
+use super::report::ServeReport;
 use crate::core::LearnerCore;
 
 /// Updates/s and env steps/s over the last few seconds.
