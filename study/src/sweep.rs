@@ -651,7 +651,7 @@ pub fn run(args: SweepArgs, fetchrl: &Path) -> Result<()> {
         "sweep: {} of {} cells done; manifest {}; next: fetchrl report {} --out REPORT_DIR",
         sweep.cells.len() - failed.len(),
         sweep.cells.len(),
-        sweep.args.out.join("sweep.json").display(),
+        run_dir::sweep::path(&sweep.args.out).display(),
         sweep.args.out.display()
     );
     if !failed.is_empty() {
