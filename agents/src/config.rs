@@ -1,6 +1,7 @@
 //! Hyperparameters of the three algorithms, grouped as the papers group them. `Default` values are
 //! the seed study's (`paper` preset); the HER-baselines values are in [`AgentConfig::baselines`].
 
+use documented::DocumentedFields;
 use serde::{Deserialize, Serialize};
 
 /// Which algorithm.
@@ -45,62 +46,73 @@ impl std::fmt::Display for Algo {
 }
 
 /// Everything an agent needs to build its networks and run updates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct AgentConfig {
+    /// The algorithm (`--algo`). Valid: ddpg, td3, sac.
     pub algo: Algo,
-    /// Network input: normalised observation ++ normalised goal (28 for the object tasks, 13 Reach).
+    /// Network input: normalised observation ++ normalised goal. Valid: the task's (13 for
+    /// reach, 28 for the object tasks).
     pub input_dim: usize,
-    /// Action dimension (4 for Fetch).
+    /// Action dimension. Valid: 4 (Fetch's).
     pub action_dim: usize,
-    /// Hidden widths of actor and critics. Study: 3 × 256 (DDPG, TD3), 2 × 256 (SAC).
+    /// Hidden widths of the actor and the critics (the study: 3 × 256 for DDPG and TD3, 2 × 256
+    /// for SAC). Valid: at least one layer, every width ≥ 1.
     pub hidden: Vec<usize>,
-    /// Actor learning rate. Study: 1e-4; baselines: 1e-3.
+    /// Actor learning rate (the study: 1e-4; baselines: 1e-3). Valid: > 0.
     pub actor_lr: f64,
-    /// Critic learning rate. Study: 1e-4; baselines: 1e-3.
+    /// Critic learning rate (the study: 1e-4; baselines: 1e-3). Valid: > 0.
     pub critic_lr: f64,
-    /// Discount γ. 0.98.
+    /// Discount γ. Valid: 0 ≤ γ < 1.
     pub gamma: f64,
-    /// Polyak step τ: target ← (1−τ)·target + τ·online. Study "polyak 0.05" (baselines' 0.95 on the target).
+    /// Polyak step τ: target ← (1−τ)·target + τ·online (the study's "polyak 0.05"; baselines
+    /// write 0.95 for the target's share). Valid: 0 < τ ≤ 1.
     pub tau: f64,
-    /// Updates between Polyak steps. 40 = once per cycle of 40 batches (baselines).
+    /// Updates between Polyak steps (40: once per cycle of 40 batches, as baselines).
+    /// Valid: ≥ 1.
     pub target_update_every: usize,
-    /// Clip TD targets to [−1/(1−γ), 0], valid because rewards are −1/0 (baselines' clip_return).
+    /// Clip TD targets to [−1/(1−γ), 0], valid because rewards are −1/0 (baselines'
+    /// clip_return). Valid: true, false.
     pub clip_target: bool,
-    /// Weight of mean(a²) in the actor loss (baselines' action_l2). 1.0.
+    /// Weight of mean(a²) in the actor loss (baselines' action_l2). Valid: ≥ 0.
     pub action_l2: f64,
-    /// Batch size. 256.
+    /// Transitions per update. Valid: ≥ the thread count.
     pub batch_size: usize,
     /// Fraction of each batch the actor's loss is taken on (DDPG, TD3): the first rows of each
     /// thread's share, in proportion to its size — a random subset, since the batch is drawn at
-    /// random. 1 = the whole batch. The actor's half of a DDPG update's products scales with it;
-    /// the critic keeps every row.
+    /// random; the critic keeps every row. Valid: 0 < f ≤ 1, 1 on SAC, and at least one row
+    /// per thread.
     pub actor_batch_fraction: f64,
-    /// Worker threads for one update (the batch is split across them).
+    /// Worker threads for one update (the batch is split across them; `--threads`, else what
+    /// the local launcher places). Valid: ≥ 1.
     pub threads: usize,
-    /// Arithmetic of the learner's matrix products: `f32` (the reference) or `bf16` (AMX:
-    /// bf16 products, f32 sums and f32 weights; f32 on CPUs without AMX). Actors always run f32.
+    /// Arithmetic of the learner's matrix products: `f32` (the reference) or `bf16` (bf16
+    /// products, f32 sums and weights on AMX or AVX512-BF16; f32 on CPUs with neither). Actors
+    /// always run f32. Valid: f32, bf16.
     pub matmul: mlp::Matmul,
-    /// Exploration (DDPG, TD3): std of Gaussian action noise. 0.2.
+    /// Exploration (DDPG, TD3): std of the Gaussian action noise. Valid: ≥ 0.
     pub noise_eps: f64,
-    /// Exploration (DDPG, TD3): probability of a uniformly random action. 0.3.
+    /// Exploration (DDPG, TD3): probability of a uniformly random action. Valid: 0 to 1.
     pub random_eps: f64,
+    /// TD3's own settings.
     pub td3: Td3Config,
+    /// SAC's own settings.
     pub sac: SacConfig,
-    /// Adam β1, β2, ε (PyTorch defaults).
+    /// Adam's β1, β2 (PyTorch's defaults). Valid: each in [0, 1).
     pub adam_betas: (f64, f64),
+    /// Adam's ε (PyTorch's default). Valid: > 0.
     pub adam_eps: f64,
 }
 
 /// TD3 (Fujimoto et al. 2018).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct Td3Config {
-    /// Target policy smoothing noise std. 0.2.
+    /// Std of the target policy smoothing noise. Valid: ≥ 0.
     pub policy_noise: f64,
-    /// Smoothing noise clip. 0.5.
+    /// Clip of the smoothing noise. Valid: ≥ 0.
     pub noise_clip: f64,
-    /// Critic updates per actor update. 2.
+    /// Critic updates per actor (and target) update. Valid: ≥ 1.
     pub policy_delay: usize,
 }
 
@@ -115,16 +127,17 @@ impl Default for Td3Config {
 }
 
 /// SAC (Haarnoja et al. 2018).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {
-    /// Entropy temperature α (initial value when auto-tuned). Study: fixed; 0.2.
+    /// Entropy temperature α (its first value when tuned; the study keeps it fixed).
+    /// Valid: > 0.
     pub alpha: f64,
-    /// Tune α towards `target_entropy` (SAC v2).
+    /// Tune α towards `target_entropy` (SAC v2). Valid: true, false.
     pub autotune: bool,
-    /// Learning rate of log α. 3e-4... the study's 1e-4 when None.
+    /// Learning rate of log α; the actor's when unset. Valid: > 0; unset.
     pub alpha_lr: Option<f64>,
-    /// Target entropy; −|A| when None.
+    /// Target entropy when α is tuned; −|A| when unset. Valid: any; unset.
     pub target_entropy: Option<f64>,
 }
 
@@ -288,6 +301,9 @@ impl AgentConfig {
         }
         if self.sac.alpha <= 0.0 {
             return bad(format!("sac.alpha = {} must be positive", self.sac.alpha));
+        }
+        if let Some(lr) = self.sac.alpha_lr.filter(|lr| !(*lr > 0.0 && lr.is_finite())) {
+            return bad(format!("sac.alpha_lr = {lr} must be positive"));
         }
         if !(self.action_l2 >= 0.0 && self.action_l2.is_finite()) {
             return bad(format!("action_l2 = {} must be ≥ 0", self.action_l2));

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench_cmd;
+mod config_cmd;
 mod dev_cmd;
 mod env_cmd;
 mod launch;
@@ -44,6 +45,8 @@ enum Command {
     Status(status_cmd::StatusArgs),
     /// Deterministic success rate of a checkpointed policy.
     Eval(train_cmd::EvalArgs),
+    /// The config.toml a run would get (--list: every field, its defaults and range).
+    Config(config_cmd::ConfigArgs),
     /// Learning curves of runs (their metrics.jsonl) as an SVG.
     Plot(study::plot::PlotArgs),
     /// A grid of runs (tasks × algorithms × seeds), resumable, each cell tested at the end.
@@ -82,6 +85,7 @@ fn main() -> ExitCode {
         Command::Train(args) if args.single_process => train_cmd::train_single(args),
         Command::Train(args) => launch::train_distributed(&args),
         Command::Eval(args) => train_cmd::eval(args),
+        Command::Config(args) => config_cmd::run(args),
         Command::Plot(args) => study::plot::run(args),
         Command::Sweep(args) => fetchrl_exe().and_then(|exe| study::sweep::run(args, &exe)),
         Command::Report(args) => study::report::run(args),

@@ -14,10 +14,10 @@ const LEARNER_BOUND_FLOP_PER_STEP: f64 = 100e6;
 /// say otherwise): the cores the actors leave, and one it shares with them where its updates
 /// bound an epoch. There the actors wait for room in its queue, and on 2 cores with 1 actor a
 /// second thread gave 1.3× (paper) and 1.4× (fast, 3 × 256) shorter Push epochs
-/// (results/benchmarks/profile.md). Where the actor's MuJoCo bounds it, a second thread only
+/// (results/benchmarks/notes/profile.md). Where the actor's MuJoCo bounds it, a second thread only
 /// takes core time from the actor, at 1.3× the core time an update (Push DDPG at 3 × 128, Ice
 /// Lake-SP: epochs 0.88× as long with 1 thread, the median of 7 interleaved pairs,
-/// results/benchmarks/placement-icx.txt).
+/// results/benchmarks/2026-12-21-icx-f3cd7be-placement/placement-icx.txt).
 pub fn learner_threads(cfg: &TrainConfig, cores: usize, actors: usize) -> usize {
     let own = cores.saturating_sub(actors).max(1);
     let per_step = cfg.agent.update_flops() as f64 * cfg.updates_per_episode as f64

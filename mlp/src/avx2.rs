@@ -80,7 +80,7 @@ impl Kernel for Avx2 {
 /// is 8 loads, 24 shuffles and 8 stores, where element by element it is 64 of each. The forward
 /// product packs Wᵀ so on every call; at 256 × 256 weights it ran 1.04× the time of the same
 /// product with B row-major element by element, 0.99× so (Zen 3,
-/// results/benchmarks/learner-avx2-pack-zen3.txt). Rows past the last whole 8 go element by
+/// results/benchmarks/2026-12-22-zen3-4a1af3a-learner-avx2-pack/learner-avx2-pack-zen3.txt). Rows past the last whole 8 go element by
 /// element.
 ///
 /// # Safety

@@ -3,7 +3,7 @@
 //! kernel keeps a 16×16 block of C (16 registers) and packs both operands on every call; this one
 //! keeps a 12×32 block in 24 registers and reads A in place: ~1.3× its GEMM rate at the learner's
 //! shapes (batch × 256 × 256) on a Skylake-SP with one FMA unit a core, 1.1-1.2× its update on
-//! one with two (results/benchmarks/learner-avx512.md).
+//! one with two (results/benchmarks/notes/learner-avx512.md).
 //!
 //! The packing and blocking around it are [`crate::blocked`]'s, shared with the AVX2 kernel.
 

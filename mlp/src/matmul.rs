@@ -98,8 +98,8 @@ impl F32Kernel {
     /// The widest of ours the CPU runs (`own`), unless `kernels` rules them out. `Auto` leaves
     /// AMD's AVX-512 CPUs to matrixmultiply: there ours ran 0.61-0.90x its speed side by side
     /// (Zen 4 and Zen 5), where on Intel's (Skylake-SP) it ran 1.1-1.2x
-    /// (results/benchmarks/learner-avx512.md). Those AMD figures are of the kernel before it kept
-    /// all its sums in registers (session 33: 1.3-1.8x faster on a Skylake-SP); until an AMD
+    /// (results/benchmarks/notes/learner-avx512.md). Those AMD figures are of the kernel before it kept
+    /// all its sums in registers (2026-12-21 (795f030): 1.3-1.8x faster on a Skylake-SP); until an AMD
     /// host measures it again the rule stands. Our AVX2 kernel stays on AMD's AVX2-only CPUs
     /// (1.1-1.2x on Zen 2 and two Zen 3 hosts, 0.78-0.96x on one: learner-avx2.md). A rule by
     /// CPU rather than a timing at start, so that a run's bits do not depend on the host's load.

@@ -4,7 +4,7 @@
 //! input-gradient products each copied a whole batch × width matrix to compute a GEMV (12 % of a
 //! Push DDPG update on a Zen 4, more than their arithmetic). Here each streams its operands once:
 //! that update (3 × 128, batch 1024, 1 thread) went from 5.14 to 4.66 ms with bf16 products and
-//! from 8.95 to 8.45 ms with f32 (results/benchmarks/learner-skinny-zen4.txt).
+//! from 8.95 to 8.45 ms with f32 (results/benchmarks/2026-12-22-zen4-1ea21be-learner-skinny/learner-skinny-zen4.txt).
 //!
 //! Two shapes, both with fixed per-element orders of the sums, so a row's result does not depend
 //! on how many rows the product has (an actor's batch-1 forward gives a training forward's bits):

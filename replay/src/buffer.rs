@@ -3,6 +3,7 @@
 
 use fetch_env::GoalReward;
 use rand::Rng;
+use documented::DocumentedFields;
 use serde::{Deserialize, Serialize};
 
 use crate::energy::{trajectory_energy, EnergyPriority, Prioritization, SumTree};
@@ -10,32 +11,35 @@ use crate::episode::{Episode, EpisodeError, EpisodeShape};
 use crate::normalizer::Normalizer;
 
 /// Replay and normalisation settings; defaults are baselines' HER.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReplayConfig {
-    /// Capacity in transitions (whole episodes are kept). 1e6.
+    /// Capacity in transitions (whole episodes are kept). Valid: at least one episode (50), and
+    /// what fits in this machine's memory.
     pub capacity: usize,
     /// Relabelled goals per real one: a sampled transition gets a future goal with probability
-    /// 1 − 1/(1 + replay_k) = 0.8. 4.
+    /// 1 − 1/(1 + replay_k) (0.8 at 4). Valid: 0 to 64.
     pub replay_k: usize,
-    /// Observations and goals are clipped to ±obs_clip before normalising. 200.
+    /// Observations and goals are clipped to ±obs_clip before normalising. Valid: > 0.
     pub obs_clip: f32,
-    /// Normaliser std floor. 0.01.
+    /// The normalisers' std floor. Valid: > 0.
     pub norm_eps: f64,
-    /// Normalised values are clipped to ±norm_clip. 5.
+    /// Normalised values are clipped to ±norm_clip. Valid: > 0.
     pub norm_clip: f32,
     /// Rewards summed per sampled row before bootstrapping: the target is
     /// Σ_{j<k} γ^j r_{t+j} + γ^k Q'(s_{t+k}) with k = min(n_step, T − t), every reward taken
     /// against the row's (relabelled) goal. 1 is HER's one-step target; larger n carries a sparse
     /// success back faster at the cost of bias from the exploring behaviour policy (MHER,
-    /// Yang et al. 2021).
+    /// Yang et al. 2021). Valid: 1 to 50.
     pub n_step: usize,
     /// How a batch's episodes are drawn: "none" (uniformly, HER) or "energy" (in proportion to
-    /// the energy the object gained over the episode: EBP, Zhao & Tresp 2018). "none".
+    /// the energy the object gained over the episode: EBP, Zhao & Tresp 2018). Valid: none,
+    /// energy.
     pub prioritization: Prioritization,
-    /// EBP: each step's energy gain is clipped to [0, clip_energy] before the episode's sum. 0.5.
+    /// EBP: each step's energy gain is clipped to [0, clip_energy] before the episode's sum.
+    /// Valid: > 0.
     pub clip_energy: f64,
-    /// EBP: an episode's weight is its energy^(1 / (energy_temperature + 0.01)). 1.
+    /// EBP: an episode's weight is its energy^(1 / (energy_temperature + 0.01)). Valid: ≥ 0.
     pub energy_temperature: f64,
 }
 

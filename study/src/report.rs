@@ -764,7 +764,7 @@ mod tests {
             .collect();
         let mut cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
         // One-step returns, 4 relabelled goals per real one and 3 x 256 networks, as every run
-        // in results/study: the plain setup of the tests below.
+        // in results/archive/2026-12-14-to-22-study-cells-mixed: the plain setup of the tests below.
         cfg.replay.n_step = 1;
         cfg.replay.replay_k = 4;
         cfg.agent.hidden = vec![256, 256, 256];

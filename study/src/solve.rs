@@ -478,7 +478,7 @@ mod tests {
     #[test]
     fn a_verdict_says_how_far_each_limit_is() {
         let push_ddpg = Target::of(Task::Push, Algo::Ddpg).unwrap();
-        // Session 32's Zen 4: median 8.9 min, worst 9.6.
+        // the Zen 4 of 2026-12-21 (742f35a): median 8.9 min, worst 9.6.
         let v = Verdict::judge(push_ddpg, Some(8.9 * 60.0), Some(9.6 * 60.0));
         assert!(!v.met);
         assert!((v.median_ratio.unwrap() - 1.78).abs() < 1e-9);

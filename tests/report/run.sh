@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `fetchrl report` from the committed study runs (results/study), read back by independent
+# `fetchrl report` from the committed study runs (results/archive/2026-12-14-to-22-study-cells-mixed), read back by independent
 # readers: headless Chromium (Debian's `chromium`) opens index.html, reports how many images
 # decoded and how many table cells there are, and takes a screenshot; Python's csv and tomllib
 # read the tables and the runs' configs; Pillow decodes every PNG; an XML parser every SVG.
@@ -14,7 +14,7 @@ work=$(mktemp -d /tmp/fetchrl-report-test.XXXXXX)
 trap 'rm -rf "$work"' EXIT
 fail() { echo "report test: FAILED: $*" >&2; exit 1; }
 
-"$bin" report results/study --timings results/study/timings --out "$work/report" > "$work/report.out" || fail "report: $(cat "$work/report.out")"
+"$bin" report results/archive/2026-12-14-to-22-study-cells-mixed --timings results/archive/2026-12-14-to-22-study-cells-mixed/timings --out "$work/report" > "$work/report.out" || fail "report: $(cat "$work/report.out")"
 for f in index.html report.md results.csv times.csv success-fast.png success-fast.svg epoch-time.png epoch-time.svg; do
   [ -s "$work/report/$f" ] || fail "no $f"
 done
@@ -31,7 +31,7 @@ work = sys.argv[1]
 rep = os.path.join(work, "report")
 # What the committed runs hold, read independently of fetchrl.
 groups = set()
-for cfg in glob.glob("results/study/*/config.toml"):
+for cfg in glob.glob("results/archive/2026-12-14-to-22-study-cells-mixed/*/config.toml"):
     if os.path.getsize(os.path.join(os.path.dirname(cfg), "metrics.jsonl")) == 0:
         continue
     c = tomllib.load(open(cfg, "rb"))
@@ -66,9 +66,9 @@ assert {(r[0], r[1], r[2]) for r in rows} == groups, (rows, groups)
 assert int(attr["result-cells"]) == len(header) * len(groups), attr
 times = list(csv.reader(open(os.path.join(rep, "times.csv"))))
 assert len(times) == 1 + 12 and int(attr["time-cells"]) == len(times[0]) * 12, attr
-# Every task x algorithm has a quiet timing run (results/study/timings), and the table says so.
+# Every task x algorithm has a quiet timing run (results/archive/2026-12-14-to-22-study-cells-mixed/timings), and the table says so.
 timed = {(os.path.basename(os.path.dirname(c)).rsplit("-", 2)[0], tomllib.load(open(c, "rb"))["agent"]["algo"])
-         for c in glob.glob("results/study/timings/*/config.toml")}
+         for c in glob.glob("results/archive/2026-12-14-to-22-study-cells-mixed/timings/*/config.toml")}
 assert all(t[3].startswith("quiet timing run") for t in times[1:] if (t[0], t[1]) in timed), times
 assert len(timed) == 12, timed
 # The study's own numbers sit beside ours.

@@ -5,7 +5,10 @@
 use agents::{AgentConfig, Algo};
 use fetch_env::{RewardType, Task};
 use replay::ReplayConfig;
+use documented::DocumentedFields;
 use serde::{Deserialize, Serialize};
+
+pub mod reference;
 
 /// Named starting points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -59,30 +62,39 @@ const MAX_REPLAY_K: usize = 64;
 const MAX_N_STEP: usize = fetch_env::MAX_EPISODE_STEPS;
 
 /// Everything a training run is made of.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// The Fetch task (`--task`). Valid: reach, push, slide, pick_and_place.
     pub task: Task,
+    /// The preset the run started from (`--preset`). Valid: paper, baselines, fast.
     pub preset: Preset,
-    /// Run seed: networks, exploration, replay sampling, episode seeds.
+    /// Run seed: networks, exploration, replay sampling, episode seeds (`--seed`).
+    /// Valid: any u64.
     pub seed: u64,
-    /// Epochs to train. Study: 400.
+    /// Epochs to train (the study: 400). Valid: ≥ 1.
     pub epochs: usize,
-    /// Episodes collected per epoch. Study: 50.
+    /// Episodes collected per epoch (the study: 50). Valid: ≥ 1.
     pub episodes_per_epoch: usize,
-    /// Updates after each collected episode. 40 (2,000 per epoch).
+    /// Gradient updates per collected episode: the replay ratio the learner keeps, however many
+    /// actors feed it. Valid: 0 to 100 000.
     pub updates_per_episode: usize,
-    /// Deterministic test episodes per epoch. 10.
+    /// Deterministic test episodes per epoch (the study: 10). Valid: ≥ 1.
     pub eval_episodes: usize,
-    /// Epochs between checkpoints (and always at the end). 10.
+    /// Epochs between checkpoints (one is also written at the end and on a stop).
+    /// Valid: ≥ 1.
     pub checkpoint_every: usize,
-    /// Sparse (−1/0) or dense (−distance).
+    /// Sparse (−1 until the goal is reached, then 0) or dense (−distance) rewards.
+    /// Valid: sparse, dense.
     pub reward_type: RewardType,
     /// The share of training episodes that start with the object already in the closed gripper
-    /// (Pick-and-Place only; Andrychowicz et al. 2017 use 0.5). Test episodes never do. 0.
+    /// (Andrychowicz et al. 2017 use 0.5); test episodes never do. Valid: 0 to 1, and above 0
+    /// only on pick_and_place.
     #[serde(default)]
     pub grasped_starts: f64,
+    /// The agent: networks, learning rates, exploration.
     pub agent: AgentConfig,
+    /// The HER replay and the normalisers.
     pub replay: ReplayConfig,
     /// How the processes of a distributed run talk (every process reads it from config.toml, so
     /// they agree).
@@ -98,12 +110,13 @@ pub struct TrainConfig {
 
 /// Solved = success over `episodes` deterministic test episodes of one epoch's weights ≥
 /// `success`; the check runs on the epochs whose own test reaches `success`, until one passes.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolveConfig {
-    /// Test episodes of the check (the epoch's own test counts toward them). 100; 0 = no check.
+    /// Test episodes of the check (the epoch's own test counts toward them); 0 = no check.
+    /// Valid: ≥ 0.
     pub episodes: usize,
-    /// 0.9.
+    /// The success over the check's episodes that counts as solved. Valid: 0 to 1.
     pub success: f64,
 }
 
@@ -117,18 +130,20 @@ impl Default for SolveConfig {
 }
 
 /// Where the learner serves gRPC and how callers prove who they are.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct GrpcConfig {
-    /// Serve at all. true.
+    /// Serve gRPC at all. Valid: true, false.
     pub enabled: bool,
     /// Bind address; port 0 picks a free one (written to `grpc.addr` in the run directory).
-    /// "127.0.0.1:50051". A non-loopback address requires a token.
+    /// Valid: HOST:PORT; a non-loopback address requires a token.
     pub bind: String,
     /// File holding the shared token (else the FETCHRL_TOKEN environment variable, else none).
+    /// Valid: a readable, non-empty file; unset.
     pub token_file: Option<String>,
-    /// PEM certificate and key: serve TLS (both or neither).
+    /// PEM certificate: serve TLS. Valid: a path, set together with `tls_key`; unset.
     pub tls_cert: Option<String>,
+    /// PEM private key of `tls_cert`. Valid: a path, set together with `tls_cert`; unset.
     pub tls_key: Option<String>,
 }
 
@@ -166,16 +181,18 @@ impl GrpcConfig {
 }
 
 /// Sizing of the one-host transport.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct TransportConfig {
-    /// Most actor processes the shared-memory services admit. 16.
+    /// Most actor processes the shared-memory services admit. Valid: ≥ 1.
     pub max_actors: usize,
     /// Episodes queued per actor at the learner before the actor waits. The learner sweeps a
     /// queue into its own slots before it reads them, so up to twice this is in flight, each
-    /// episode acted with weights a cycle older than the next (`policy_lag` in the metrics). 8.
+    /// episode acted with weights a cycle older than the next (`policy_lag` in the metrics).
+    /// Valid: ≥ 1.
     pub episode_queue: usize,
     /// Updates between weight broadcasts; 0 = once per cycle (`updates_per_episode`).
+    /// Valid: ≥ 0.
     pub broadcast_every: u64,
 }
 
@@ -236,7 +253,7 @@ impl TrainConfig {
             if task.can_hold_object() {
                 grasped_starts = 0.5;
             }
-            // Push (results/benchmarks/recipes.md). 3-step returns, DDPG and TD3: solved at
+            // Push (results/recipes/README.md). 3-step returns, DDPG and TD3: solved at
             // epochs 133, 132, 101 against 189, 235+, 121 (DDPG) and 147, 126, 147 against 172,
             // 190, - (TD3); not on Pick-and-Place (DDPG: 155 against 84-117); not SAC (with
             // 3 x 128, seed 0 stalled at 0.09 by epoch 125); Slide is not measured. 3 x 128

@@ -42,6 +42,8 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("agent.td3.policy_delay", Ok("0")),
     ("agent.sac.alpha", Ok("0.0")),
     ("agent.sac.autotune", Err("a boolean")),
+    ("agent.sac.alpha_lr", Ok("-1e-3")),
+    ("agent.sac.target_entropy", Err("any entropy is a target")),
     ("replay.capacity", Ok("10")),
     ("replay.replay_k", Ok("65")),
     ("replay.obs_clip", Ok("0.0")),
@@ -91,6 +93,9 @@ fn leaves(v: &toml::Value, prefix: &str, out: &mut Vec<(String, toml::Value)>) {
     }
 }
 
+/// The optional fields whose value, when set, is a number.
+const NUMERIC_OPTIONS: [&str; 2] = ["agent.sac.alpha_lr", "agent.sac.target_entropy"];
+
 fn config_leaves() -> Vec<(String, toml::Value)> {
     let mut out = Vec::new();
     for algo in [Algo::Ddpg, Algo::Td3, Algo::Sac] {
@@ -121,8 +126,9 @@ fn a_value_of_the_wrong_type_names_the_field() {
     let types: std::collections::HashMap<String, toml::Value> =
         config_leaves().into_iter().collect();
     for (key, _) in FIELDS {
-        // Optional fields (absent by default) are strings.
+        // Optional fields (absent by default) are strings, but for the numeric ones.
         let wrong = match types.get(*key) {
+            None if NUMERIC_OPTIONS.contains(key) => "\"many\"",
             Some(toml::Value::String(_)) | None => "42",
             Some(toml::Value::Boolean(_)) => "\"yes\"",
             Some(_) => "\"many\"",
