@@ -302,7 +302,11 @@ impl AgentConfig {
         if self.sac.alpha <= 0.0 {
             return bad(format!("sac.alpha = {} must be positive", self.sac.alpha));
         }
-        if let Some(lr) = self.sac.alpha_lr.filter(|lr| !(*lr > 0.0 && lr.is_finite())) {
+        if let Some(lr) = self
+            .sac
+            .alpha_lr
+            .filter(|lr| !(*lr > 0.0 && lr.is_finite()))
+        {
             return bad(format!("sac.alpha_lr = {lr} must be positive"));
         }
         if !(self.action_l2 >= 0.0 && self.action_l2.is_finite()) {

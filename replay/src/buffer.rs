@@ -1,9 +1,9 @@
 //! The episode ring buffer and HER's 'future' relabelling (Andrychowicz et al. 2017; baselines'
 //! `make_sample_her_transitions`).
 
+use documented::DocumentedFields;
 use fetch_env::GoalReward;
 use rand::Rng;
-use documented::DocumentedFields;
 use serde::{Deserialize, Serialize};
 
 use crate::energy::{trajectory_energy, EnergyPriority, Prioritization, SumTree};

@@ -8,6 +8,7 @@ pub mod plot;
 pub mod profile;
 pub mod report;
 pub mod solve;
+pub mod summary;
 pub mod sweep;
 
 /// Sorts `v` and returns its median (the mean of the middle two for an even count); none for

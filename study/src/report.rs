@@ -18,16 +18,29 @@ pub use crate::median;
 use replay::ReplayConfig;
 
 mod figures;
-mod study;
+pub mod study;
 
 #[derive(Args)]
 pub struct ReportArgs {
-    /// Run directories, or directories of them (a sweep's --out).
+    /// Run directories, or directories of them (a sweep's --out); with --summary, the results
+    /// directory.
     #[arg(required = true)]
     pub runs: Vec<PathBuf>,
     /// Where the report goes (created).
+    #[arg(long, required_unless_present = "summary")]
+    pub out: Option<PathBuf>,
+    /// Print the generated tables of the README files from the committed results instead
+    /// (`fetchrl report --summary results`).
     #[arg(long)]
-    pub out: PathBuf,
+    pub summary: bool,
+    /// With --summary: write them into these files, between their `<!-- generated: NAME -->`
+    /// and `<!-- end: NAME -->` markers.
+    #[arg(long, requires = "summary", num_args = 1..)]
+    pub write: Vec<PathBuf>,
+    /// With --summary: fail, naming them, when these files' generated tables differ from what
+    /// the results give.
+    #[arg(long, requires = "summary", num_args = 1.., conflicts_with = "write")]
+    pub check: Vec<PathBuf>,
     /// Runs timed on a quiet machine (e.g. a short `fetchrl sweep --epochs 5`): time per epoch
     /// comes from these. Without it, from the runs themselves (marked as such).
     #[arg(long)]
@@ -610,7 +623,51 @@ fn time_cells(t: &Timing) -> Vec<String> {
     ]
 }
 
+/// `--summary`: the README files' tables.
+fn summary(args: &ReportArgs) -> Result<()> {
+    let results = &args.runs[0];
+    if !args.check.is_empty() {
+        let stale = crate::summary::update(results, &args.check, false)?;
+        anyhow::ensure!(
+            stale.is_empty(),
+            "generated tables out of date in {} (run fetchrl report --summary {} --write {})",
+            stale
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            results.display(),
+            stale
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        println!(
+            "report: the generated tables of {} files agree with {}",
+            args.check.len(),
+            results.display()
+        );
+        return Ok(());
+    }
+    if !args.write.is_empty() {
+        let changed = crate::summary::update(results, &args.write, true)?;
+        println!(
+            "report: {} of {} files rewritten",
+            changed.len(),
+            args.write.len()
+        );
+        return Ok(());
+    }
+    print!("{}", crate::summary::print_all(results)?);
+    Ok(())
+}
+
 pub fn run(args: ReportArgs) -> Result<()> {
+    if args.summary {
+        return summary(&args);
+    }
+    let out = args.out.clone().context("--out is required")?;
     let runs = discover(&args.runs)?;
     let timed_runs = if args.timings.is_empty() {
         Vec::new()
@@ -624,8 +681,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
         args.runs
     );
     let timed = group(&timed_runs);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let font = crate::plot::load_font()?;
     plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, font)
         .map_err(|_| anyhow::anyhow!("the font for the figure labels could not be parsed"))?;
@@ -646,17 +702,17 @@ pub fn run(args: ReportArgs) -> Result<()> {
         // starts: Pick-and-Place) gets that task's figure alone.
         if tasks.len() > 1 {
             let name = format!("success-{slug}");
-            figures::success_grid(&groups, setup, &args.out, &name)?;
+            figures::success_grid(&groups, setup, &out, &name)?;
             images.push((name, format!("Success rate against epoch, {}: median over seeds, min–max band (the study's Figures 2–5)", setup.title())));
         }
         for task in tasks {
             let name = format!("success-{slug}-{task}");
-            figures::success_task(&groups, setup, task, &args.out, &name)?;
+            figures::success_task(&groups, setup, task, &out, &name)?;
             images.push((name, format!("{task}, {}", setup.title())));
         }
     }
     let times = timings(&groups, &timed);
-    figures::epoch_times(&times, &args.out, "epoch-time")?;
+    figures::epoch_times(&times, &out, "epoch-time")?;
     images.push((
         "epoch-time".into(),
         "Seconds per epoch per task and algorithm, ours beside the study's (its Figure 6)".into(),
@@ -668,7 +724,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
         .collect();
     let time_rows: Vec<Vec<String>> = times.iter().map(time_cells).collect();
     let write = |name: &str, text: &str| -> Result<()> {
-        let p = args.out.join(name);
+        let p = out.join(name);
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
     };
     write("results.csv", &csv_table(&RESULT_HEADER, &result_rows))?;
@@ -701,7 +757,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
         "report: {} runs in {} groups → {} (index.html, report.md, results.csv, times.csv, {} figures as PNG + SVG)",
         runs.len(),
         groups.len(),
-        args.out.display(),
+        out.display(),
         images.len()
     );
     Ok(())

@@ -53,6 +53,11 @@ pub struct SweepArgs {
     /// stays the cap for a cell that is never solved.
     #[arg(long)]
     pub until_solved: bool,
+    /// Train nothing: resolve every cell's config, compare it with the cell's directory when
+    /// there is one, and say which cells are there, of this config, and which are missing; fail
+    /// when a directory holds another config (a reproduction command that does not reproduce).
+    #[arg(long)]
+    pub check: bool,
 }
 
 /// What a fresh `fetchrl train` of one cell trains.
@@ -152,7 +157,7 @@ fn epochs_logged(run: &Path) -> usize {
 
 /// Fields that say how a run was carried out rather than what it trains: a sweep may train a
 /// cell on to more epochs, on a host with other cores.
-const HOW_NOT_WHAT: [&str; 5] = [
+pub const HOW_NOT_WHAT: [&str; 5] = [
     "epochs",
     "checkpoint_every",
     "agent.threads",
@@ -577,8 +582,48 @@ fn tail(path: &Path, lines: usize) -> String {
     v[v.len().saturating_sub(lines)..].join(" | ")
 }
 
+/// `--check`: the grid's cells against the directories in `--out`, nothing trained or written.
+fn check(args: &SweepArgs) -> Result<()> {
+    let mut overrides = train_config::env_overrides();
+    overrides.extend(args.overrides.iter().cloned());
+    let (mut present, mut missing, mut other) = (0, Vec::new(), Vec::new());
+    for &task in &args.tasks {
+        for &algo in &args.algos {
+            for &seed in &args.seeds {
+                let name = cell_name(task, algo, seed);
+                let seeded = [overrides.as_slice(), &[format!("seed={seed}")]].concat();
+                let cfg = TrainConfig::resolve_layers(args.preset, task, algo, &[], None, &seeded)
+                    .with_context(|| format!("the config of cell {name}"))?;
+                let dir = args.out.join(&name);
+                if !run_dir::config::path(&dir).is_file() {
+                    missing.push(name);
+                } else if let Some(why) = trained_otherwise(&dir, &cfg) {
+                    other.push(why);
+                } else {
+                    present += 1;
+                }
+            }
+        }
+    }
+    println!(
+        "sweep --check: {present} cells of this config in {}, {} missing{}",
+        args.out.display(),
+        missing.len(),
+        if missing.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", missing.join(", "))
+        }
+    );
+    anyhow::ensure!(other.is_empty(), "{}", other.join("\n"));
+    Ok(())
+}
+
 /// Runs the grid of `args`, training and testing each cell with the `fetchrl` binary.
 pub fn run(args: SweepArgs, fetchrl: &Path) -> Result<()> {
+    if args.check {
+        return check(&args);
+    }
     let shutdown = learner::local::shutdown_flag()?;
     let mut sweep = Sweep::new(args, fetchrl)?;
     let done_before = sweep

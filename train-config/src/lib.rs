@@ -3,9 +3,9 @@
 //! the `run-dir` crate's).
 
 use agents::{AgentConfig, Algo};
+use documented::DocumentedFields;
 use fetch_env::{RewardType, Task};
 use replay::ReplayConfig;
-use documented::DocumentedFields;
 use serde::{Deserialize, Serialize};
 
 pub mod reference;
