@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets up everything the tests need and runs all of them: formatting and lints (cargo fmt --check,
-# clippy -D warnings), unit and integration tests (cargo), then
+# clippy -D warnings), unit and integration tests (cargo; the docs checks among them: links,
+# command lines, the generated tables and the configuration reference), then
 # the conformance run against gymnasium-robotics, the update cross-check against PyTorch, a
 # 2-minute chaos soak, the readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics,
 # a GIF decoder), and the compose deployment on this host's Docker Engine and the stack on a

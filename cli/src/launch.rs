@@ -56,7 +56,7 @@ pub fn train_distributed(args: &TrainArgs) -> Result<()> {
         until_solved: args.until_solved,
     };
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, MuJoCo {}, fetchrl {} → {} (logs in {})",
+        "training {} with {} ({} preset), seed {}, {} epochs: learner ({} thread(s), {}) + {actors} actor(s) + evaluator, MuJoCo {}, fetchrl {} → {} (logs in {})",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.agent.threads,
         crate::train_cmd::products(cfg.agent.matmul), mujoco::version_string(),
         run_dir::starts::COMMIT, run.display(), run.join("logs").display()

@@ -8,6 +8,8 @@ use clap::{Parser, Subcommand};
 mod bench_cmd;
 mod config_cmd;
 mod dev_cmd;
+#[cfg(test)]
+mod docs_check;
 mod env_cmd;
 mod launch;
 mod roles_cmd;
@@ -55,7 +57,7 @@ enum Command {
     Report(study::report::ReportArgs),
     /// Where a finished run's time went: seconds per epoch of each process's phases.
     Profile(study::profile::ProfileArgs),
-    /// Benchmarks of the learning engine.
+    /// Benchmarks: time to solve, learner updates, the transports, the learner's ingest ceiling.
     Bench {
         #[command(subcommand)]
         command: bench_cmd::BenchCommand,

@@ -18,10 +18,14 @@ use run_dir::eval::TestedPolicy;
 /// `learner --init` (compose and Kubernetes start the learner directly), hence the env variables.
 #[derive(Args, Clone)]
 pub struct RunSpec {
+    /// The Fetch task: reach, push, slide or pick_and_place.
     #[arg(long, env = "FETCHRL_TASK", default_value = "push")]
     pub task: Task,
+    /// The algorithm: ddpg, td3 or sac (each with hindsight experience replay).
     #[arg(long, env = "FETCHRL_ALGO", default_value = "ddpg")]
     pub algo: Algo,
+    /// The settings to start from: fast, paper (the study's) or baselines (OpenAI baselines'
+    /// HER); every field of each: `fetchrl config --list`.
     #[arg(long, env = "FETCHRL_PRESET", default_value = "fast")]
     pub preset: Preset,
     /// A TOML file with any subset of the config's fields (applied over the preset).
@@ -31,8 +35,11 @@ pub struct RunSpec {
     /// after those in FETCHRL_SET, a whitespace-separated list).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
+    /// Epochs to train, each `episodes_per_epoch` episodes (default: the config's; 400 × 50 in
+    /// every preset).
     #[arg(long, env = "FETCHRL_EPOCHS")]
     pub epochs: Option<usize>,
+    /// The run's seed (default: the config's, 0); actor i and the test episodes derive theirs.
     #[arg(long, env = "FETCHRL_SEED")]
     pub seed: Option<u64>,
     /// Threads for the learner's updates (default: the cores the actors leave, and one more
@@ -139,7 +146,7 @@ pub fn train_single(args: TrainArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let cfg = trainer.config().clone();
     eprintln!(
-        "training {} with {} ({:?} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s), {}, MuJoCo {} → {}",
+        "training {} with {} ({} preset), seed {}, {} epochs × {} episodes, {} updates per episode, {} thread(s), {}, MuJoCo {} → {}",
         cfg.task, cfg.agent.algo, cfg.preset, cfg.seed, cfg.epochs, cfg.episodes_per_epoch,
         cfg.updates_per_episode, cfg.agent.threads, products(cfg.agent.matmul),
         mujoco::version_string(), run.display()
@@ -315,12 +322,10 @@ pub fn summarise(run: &Path, took: Duration, json: bool) -> Result<()> {
         }
     );
     eprintln!("next:");
-    eprintln!(
-        "  fetchrl eval --checkpoint {r} --episodes 100        # success over 100 new episodes"
-    );
+    eprintln!("  fetchrl eval --checkpoint {r} --episodes 100   # success over 100 new episodes");
     if has_solved {
         eprintln!(
-            "  fetchrl eval --checkpoint {r} --solved            # the policy that passed the check"
+            "  fetchrl eval --checkpoint {r} --solved         # the policy that passed the check"
         );
     }
     eprintln!("  fetchrl eval --checkpoint {r} --episodes 3 --video {r}/policy.gif");

@@ -171,7 +171,11 @@ fn who(combos: &[(Task, Algo)]) -> String {
         .iter()
         .all(|t| ALGOS.iter().all(|a| combos.contains(&(*t, *a))));
     if whole_tasks {
-        return tasks.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", ");
+        return tasks
+            .iter()
+            .map(|t| t.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
     }
     let algos: Vec<Algo> = ALGOS
         .into_iter()
@@ -181,7 +185,11 @@ fn who(combos: &[(Task, Algo)]) -> String {
         .iter()
         .all(|a| Task::ALL.iter().all(|t| combos.contains(&(*t, *a))))
     {
-        return algos.iter().map(|a| a.to_string()).collect::<Vec<_>>().join(", ");
+        return algos
+            .iter()
+            .map(|a| a.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
     }
     combos
         .iter()
@@ -201,8 +209,8 @@ pub fn markdown() -> String {
          before: the preset (`--preset paper | baselines | fast`, default `fast`) for the task \
          and algorithm, this machine's learner threads, a TOML file with any subset of the \
          fields (`--config FILE`), `FETCHRL_SET` (whitespace-separated), and `--set KEY=VALUE` \
-         (repeatable; the value is TOML, else taken as a string). `fetchrl config --task T \
-         --algo A [--preset P] [--set …]` prints what a run would get. A value out of its range, \
+         (repeatable; the value is TOML, else taken as a string). `fetchrl config --task push \
+         --algo td3 --set replay.replay_k=4` prints what a run would get. A value out of its range, \
          of the wrong type or under an unknown name is refused with the field's name.\n\n\
          The preset columns give each field's default; where it differs between tasks or \
          algorithms, the common value comes first and the others after it, named.\n",
@@ -249,7 +257,11 @@ mod tests {
         assert!(fields.len() > 40, "{} fields", fields.len());
         for f in &fields {
             assert!(!f.meaning.is_empty(), "{}: no meaning", f.key);
-            assert!(f.valid.is_some(), "{}: no \"Valid:\" in its doc comment", f.key);
+            assert!(
+                f.valid.is_some(),
+                "{}: no \"Valid:\" in its doc comment",
+                f.key
+            );
         }
     }
 
@@ -260,7 +272,10 @@ mod tests {
             default_in(Preset::Fast, "agent.hidden"),
             "`[256, 256, 256]`; push: `[128, 128, 128]`"
         );
-        assert_eq!(default_in(Preset::Paper, "agent.hidden"), "`[256, 256, 256]`; sac: `[256, 256]`");
+        assert_eq!(
+            default_in(Preset::Paper, "agent.hidden"),
+            "`[256, 256, 256]`; sac: `[256, 256]`"
+        );
         assert_eq!(
             default_in(Preset::Fast, "agent.actor_batch_fraction"),
             "`1`; push ddpg: `0.5`"
