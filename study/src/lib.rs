@@ -25,3 +25,29 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
         (v[n / 2 - 1] + v[n / 2]) / 2.0
     })
 }
+
+/// The mean epoch-to-epoch change of the per-epoch test success once the run was solved (or,
+/// unsolved, once its 5-epoch mean first reached 0.9): how much a solved policy swings, the
+/// study's "stability" (it calls TD3 "most stable"). None before then, or with fewer than
+/// [`SWING_EPOCHS`] epochs after (a run stopped once solved has no swing to tell). Ten test episodes an epoch swing by themselves: at a true 0.9 the mean change
+/// from sampling alone is about 0.10.
+pub const SWING_EPOCHS: usize = 10;
+
+pub fn swing_once_solved(epochs: &[run_dir::EpochMetrics]) -> Option<f64> {
+    let from = run_dir::metrics::solved_at(epochs)
+        .map(|m| m.epoch)
+        .or_else(|| {
+            epochs.windows(5).find_map(|w| {
+                let mean = w.iter().map(|m| m.success_rate).sum::<f64>() / 5.0;
+                (mean >= 0.9).then(|| w[4].epoch)
+            })
+        })?;
+    let after: Vec<f64> = epochs
+        .iter()
+        .filter(|m| m.epoch >= from)
+        .map(|m| m.success_rate)
+        .collect();
+    (after.len() >= SWING_EPOCHS).then(|| {
+        after.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f64>() / (after.len() - 1) as f64
+    })
+}

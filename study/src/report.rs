@@ -15,7 +15,6 @@ use run_dir::EpochMetrics;
 use train_config::{Preset, TrainConfig};
 
 pub use crate::median;
-use replay::ReplayConfig;
 
 mod figures;
 pub mod study;
@@ -54,20 +53,23 @@ pub struct Run {
     pub epochs: Vec<EpochMetrics>,
     /// Success over the deterministic test episodes of eval.json, and how many.
     pub eval: Option<(f64, usize)>,
+    /// The same of the target actor (eval-target.json; DDPG and TD3 cells of a sweep).
+    pub target_eval: Option<f64>,
 }
 
 impl Run {
     fn load(dir: &Path) -> Result<Run> {
-        let tested = match run_dir::eval::read(&run_dir::eval::path(dir)) {
-            Ok(r) => Some((r.success_rate, r.episodes)),
-            Err(e) if e.is_not_found() => None,
-            Err(e) => return Err(e.into()),
+        let read = |path: &Path| match run_dir::eval::read(path) {
+            Ok(r) => Ok(Some((r.success_rate, r.episodes))),
+            Err(e) if e.is_not_found() => Ok(None),
+            Err(e) => Err(e),
         };
         Ok(Run {
             dir: dir.to_path_buf(),
             cfg: run_dir::config::read(dir)?,
             epochs: run_dir::metrics::read(dir)?,
-            eval: tested,
+            eval: read(&run_dir::eval::path(dir))?,
+            target_eval: read(&run_dir::eval::target_path(dir))?.map(|t| t.0),
         })
     }
 
@@ -119,44 +121,52 @@ fn discover(paths: &[PathBuf]) -> Result<Vec<Run>> {
     Ok(runs)
 }
 
-/// What a group's runs were trained with: the preset, the share of grasped starts (a change to
-/// the task's start states), the return horizon (`replay.n_step`, a change to the targets), the
-/// relabelled goals per real one, the networks' hidden widths and the updates' count and batch,
-/// so runs that differ in any never share a row or a curve.
+/// What a group's runs were trained with: the preset, and where a run departs from that preset's
+/// own settings for its task and algorithm (today's `TrainConfig::preset`), each departure —
+/// grasped starts, the return horizon, relabelled goals per real one, energy-prioritised replay,
+/// the networks, the share of the batch the actor's loss takes, the updates' count and batch —
+/// so runs that differ in any never share a row or a curve, and a grid of today's defaults is
+/// one setup whatever the preset does on each task.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Setup {
     pub preset: Preset,
     /// `grasped_starts` in thousandths (a share in [0, 1] as an orderable key).
-    grasped_permille: u16,
-    n_step: usize,
-    /// `replay.replay_k` where it is not the 4 every preset starts from (absolute, as `n_step`:
-    /// the study's runs keep one row whatever a preset later does on one task).
+    grasped_permille: Option<u16>,
+    n_step: Option<usize>,
     replay_k: Option<usize>,
     /// With energy-prioritised replay (EBP): its clip and temperature in thousandths.
     energy: Option<(u32, u32)>,
-    /// The hidden widths where they are not those the preset's agent starts from on every task
-    /// (`TrainConfig::preset_agent`: 3 × 256, the paper's SAC 2 × 256).
     hidden: Option<Vec<usize>>,
-    /// Updates per episode and the batch of each, where they are not the preset's.
+    /// `agent.actor_batch_fraction` in thousandths.
+    actor_batch_permille: Option<u16>,
     updates_per_episode: Option<usize>,
     batch_size: Option<usize>,
 }
 
 impl Setup {
     pub fn of(cfg: &TrainConfig) -> Self {
-        let own = TrainConfig::preset_agent(cfg.preset, cfg.agent.algo).hidden;
         let preset = TrainConfig::preset(cfg.preset, cfg.task, cfg.agent.algo);
-        let unless = |v: usize, own: usize| (v != own).then_some(v);
+        fn unless<T: PartialEq>(v: T, own: T) -> Option<T> {
+            (v != own).then_some(v)
+        }
+        let permille = |x: f64| (x * 1000.0).round() as u16;
         Setup {
             preset: cfg.preset,
-            grasped_permille: (cfg.grasped_starts * 1000.0).round() as u16,
-            n_step: cfg.replay.n_step,
-            replay_k: unless(cfg.replay.replay_k, ReplayConfig::default().replay_k),
+            grasped_permille: unless(
+                permille(cfg.grasped_starts),
+                permille(preset.grasped_starts),
+            ),
+            n_step: unless(cfg.replay.n_step, preset.replay.n_step),
+            replay_k: unless(cfg.replay.replay_k, preset.replay.replay_k),
             energy: cfg.replay.energy_priority().map(|p| {
                 let permille = |x: f64| (x * 1000.0).round() as u32;
                 (permille(p.clip), permille(p.temperature))
             }),
-            hidden: (cfg.agent.hidden != own).then(|| cfg.agent.hidden.clone()),
+            hidden: unless(cfg.agent.hidden.clone(), preset.agent.hidden),
+            actor_batch_permille: unless(
+                permille(cfg.agent.actor_batch_fraction),
+                permille(preset.agent.actor_batch_fraction),
+            ),
             updates_per_episode: unless(cfg.updates_per_episode, preset.updates_per_episode),
             batch_size: unless(cfg.agent.batch_size, preset.agent.batch_size),
         }
@@ -166,11 +176,11 @@ impl Setup {
     /// `fast-n3-k8`, `fast-n3-h128-128-128`, `fast-u10-b256`.
     pub fn slug(&self) -> String {
         let mut s = self.preset.to_string();
-        if self.grasped_permille > 0 {
-            s += &format!("-grasped{}", self.grasped_permille);
+        if let Some(g) = self.grasped_permille {
+            s += &format!("-grasped{g}");
         }
-        if self.n_step != 1 {
-            s += &format!("-n{}", self.n_step);
+        if let Some(n) = self.n_step {
+            s += &format!("-n{n}");
         }
         if let Some(k) = self.replay_k {
             s += &format!("-k{k}");
@@ -180,6 +190,9 @@ impl Setup {
         }
         if let Some(h) = &self.hidden {
             s += &format!("-h{}", join(h, "-"));
+        }
+        if let Some(f) = self.actor_batch_permille {
+            s += &format!("-actor{f}");
         }
         if let Some(u) = self.updates_per_episode {
             s += &format!("-u{u}");
@@ -199,14 +212,13 @@ impl Setup {
     /// `, 3 × 128 networks`.
     fn qualifiers(&self) -> String {
         let mut s = String::new();
-        if self.grasped_permille > 0 {
-            s += &format!(
-                ", grasped starts {}",
-                f64::from(self.grasped_permille) / 1000.0
-            );
+        match self.grasped_permille {
+            Some(0) => s += ", no grasped starts",
+            Some(g) => s += &format!(", grasped starts {}", f64::from(g) / 1000.0),
+            None => {}
         }
-        if self.n_step != 1 {
-            s += &format!(", {}-step returns", self.n_step);
+        if let Some(n) = self.n_step {
+            s += &format!(", {n}-step returns");
         }
         if let Some(k) = self.replay_k {
             s += &format!(", {k} relabelled goals per real one");
@@ -220,6 +232,16 @@ impl Setup {
         }
         if let Some(h) = &self.hidden {
             s += &format!(", {} networks", widths(h));
+        }
+        match self.actor_batch_permille {
+            Some(1000) => s += ", the actor's loss on the whole batch",
+            Some(f) => {
+                s += &format!(
+                    ", the actor's loss on {} of the batch",
+                    f64::from(f) / 1000.0
+                )
+            }
+            None => {}
         }
         if let Some(u) = self.updates_per_episode {
             s += &format!(", {u} updates per episode");
@@ -278,7 +300,11 @@ struct Row {
     success: String,
     study_success: &'static str,
     target: String,
-    /// Whether the mean test success meets the target ("not tested yet" before eval.json).
+    /// Spread over seeds and swing once solved.
+    stability: String,
+    /// The target actor's test success (DDPG, TD3), median and each.
+    target_actor: String,
+    /// Whether the median test success meets the target ("not tested yet" before eval.json).
     met: &'static str,
     first_05: String,
     first_09: String,
@@ -287,6 +313,47 @@ struct Row {
     study_first: &'static str,
     wall_min: String,
     env_steps: String,
+}
+
+/// The median over seeds of their test success.
+fn median_success(evals: &[(f64, usize)]) -> Option<f64> {
+    median(&mut evals.iter().map(|e| e.0).collect::<Vec<_>>())
+}
+
+/// How steady a cell's runs are, as the study judges it: the spread of the test success over
+/// seeds, and the median over seeds of the epoch-to-epoch swing once solved.
+pub struct Stability {
+    pub spread: Option<f64>,
+    pub swing: Option<f64>,
+    /// Seeds with a swing (solved, and trained at least two epochs after).
+    pub swung: usize,
+}
+
+pub fn stability(runs: &[&Run]) -> Stability {
+    let tested: Vec<f64> = runs.iter().filter_map(|r| r.eval.map(|e| e.0)).collect();
+    let spread = (tested.len() >= 2).then(|| {
+        let (lo, hi) = tested
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        hi - lo
+    });
+    let mut swings: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| crate::swing_once_solved(&r.epochs))
+        .collect();
+    Stability {
+        spread,
+        swung: swings.len(),
+        swing: median(&mut swings),
+    }
+}
+
+fn stability_text(s: &Stability) -> String {
+    let spread = s.spread.map_or("—".into(), |x| format!("{x:.2}"));
+    let swing = s.swing.map_or("— (stopped once solved)".into(), |x| {
+        format!("{x:.3} ({} seeds)", s.swung)
+    });
+    format!("spread {spread}; swing {swing}")
 }
 
 fn fmt_opt(v: Option<f64>, digits: usize) -> String {
@@ -348,27 +415,21 @@ fn rows(groups: &Groups) -> Vec<Row> {
                     .collect();
                 format!("not tested yet; last-10 mean {}", last.join(", "))
             } else {
-                let mean = evals.iter().map(|e| e.0).sum::<f64>() / evals.len() as f64;
                 let each: Vec<String> = evals.iter().map(|e| format!("{:.2}", e.0)).collect();
                 format!(
-                    "{mean:.2} ({} × {} episodes: {})",
+                    "{:.2} (median of {} × {} episodes: {})",
+                    median_success(&evals).unwrap_or(0.0),
                     evals.len(),
                     evals[0].1,
                     each.join(", ")
                 )
             };
             let s = study::of(task, algo);
-            let met = match (evals.is_empty(), s.target) {
-                (true, _) => "not tested yet",
-                (false, None) => "no target",
-                (false, Some(t)) => {
-                    let mean = evals.iter().map(|e| e.0).sum::<f64>() / evals.len() as f64;
-                    if mean >= t - 1e-9 {
-                        "met"
-                    } else {
-                        "missed"
-                    }
-                }
+            let met = match (median_success(&evals), s.target) {
+                (None, _) => "not tested yet",
+                (Some(_), None) => "no target",
+                (Some(m), Some(t)) if m >= t - 1e-9 => "met",
+                (Some(_), Some(_)) => "missed",
             };
             let mut walls: Vec<f64> = runs
                 .iter()
@@ -383,7 +444,16 @@ fn rows(groups: &Groups) -> Vec<Row> {
                 epochs: epochs.join(", "),
                 success,
                 study_success: s.success,
-                target: s.target.map_or("—".into(), |t| format!("≥ {t:.1}")),
+                target: s.target.map_or("—".into(), |t| format!("≥ {t}")),
+                stability: stability_text(&stability(runs)),
+                target_actor: {
+                    let mut t: Vec<f64> = runs.iter().filter_map(|r| r.target_eval).collect();
+                    let each: Vec<String> = t.iter().map(|x| format!("{x:.2}")).collect();
+                    match median(&mut t) {
+                        Some(m) => format!("{m:.2} ({})", each.join(", ")),
+                        None => "—".into(),
+                    }
+                },
                 met,
                 first_05: first_epochs(runs, 0.5),
                 first_09: first_epochs(runs, 0.9),
@@ -423,16 +493,18 @@ pub fn last_mean(r: &Run, n: usize) -> f64 {
     tail.iter().map(|m| m.success_rate).sum::<f64>() / tail.len().max(1) as f64
 }
 
-const RESULT_HEADER: [&str; 15] = [
+const RESULT_HEADER: [&str; 17] = [
     "preset",
     "task",
     "algorithm",
     "seeds",
     "epochs",
     "test success (ours)",
+    "target actor (ours)",
     "study: success",
-    "target",
+    "our aim",
     "met",
+    "stability: test success spread over seeds; swing once solved (median over seeds)",
     "first epoch, 5-epoch mean ≥ 0.5",
     "first epoch, 5-epoch mean ≥ 0.9",
     "solved: 100 test episodes ≥ 0.9",
@@ -441,7 +513,7 @@ const RESULT_HEADER: [&str; 15] = [
     "env steps",
 ];
 
-fn result_cells(r: &Row) -> [String; 15] {
+fn result_cells(r: &Row) -> [String; 17] {
     [
         r.setup.to_string(),
         r.task.to_string(),
@@ -453,9 +525,11 @@ fn result_cells(r: &Row) -> [String; 15] {
             .join(" "),
         r.epochs.clone(),
         r.success.clone(),
+        r.target_actor.clone(),
         r.study_success.into(),
         r.target.clone(),
         r.met.into(),
+        r.stability.clone(),
         r.first_05.clone(),
         r.first_09.clone(),
         r.solved.clone(),
@@ -710,6 +784,15 @@ pub fn run(args: ReportArgs) -> Result<()> {
             figures::success_task(&groups, setup, task, &out, &name)?;
             images.push((name, format!("{task}, {}", setup.title())));
         }
+        let name = format!("stability-{slug}");
+        figures::stability(&groups, setup, &out, &name)?;
+        images.push((
+            name,
+            format!(
+                "Stability, {}: the swing of the per-epoch test success once solved (median over seeds) and the spread of the final test success over seeds",
+                setup.title()
+            ),
+        ));
     }
     let times = timings(&groups, &timed);
     figures::epoch_times(&times, &out, "epoch-time")?;
@@ -818,17 +901,15 @@ mod tests {
                 .expect("metrics")
             })
             .collect();
-        let mut cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
-        // One-step returns, 4 relabelled goals per real one and 3 x 256 networks, as every run
-        // in results/archive/2026-12-14-to-22-study-cells-mixed: the plain setup of the tests below.
-        cfg.replay.n_step = 1;
-        cfg.replay.replay_k = 4;
-        cfg.agent.hidden = vec![256, 256, 256];
+        // Today's Push DDPG (3-step returns, 8 relabelled goals, 3 x 128, the actor's loss on
+        // half the batch): the plain setup of the tests below.
+        let cfg = TrainConfig::preset(Preset::Fast, Task::Push, Algo::Ddpg);
         Run {
             dir: PathBuf::from("x"),
             cfg,
             epochs,
             eval: None,
+            target_eval: None,
         }
     }
 
@@ -961,19 +1042,19 @@ mod tests {
     fn runs_with_other_networks_are_a_group_of_their_own() {
         let default = run_with(&[0.5; 4], 9.0);
         let mut narrow = run_with(&[0.9; 4], 9.0);
-        narrow.cfg.agent.hidden = vec![128, 128, 128];
+        narrow.cfg.agent.hidden = vec![256, 256, 256];
         let mut tapered = run_with(&[0.9; 4], 9.0);
         tapered.cfg.agent.hidden = vec![400, 300];
-        tapered.cfg.replay.n_step = 3;
+        tapered.cfg.replay.n_step = 1;
         let runs = [default, narrow, tapered];
         assert_eq!(
             titles_and_slugs(&runs),
             [
                 row("fast preset", "fast"),
-                row("fast preset, 3 × 128 networks", "fast-h128-128-128"),
+                row("fast preset, 3 × 256 networks", "fast-h256-256-256"),
                 row(
-                    "fast preset, 3-step returns, 400-300 networks",
-                    "fast-n3-h400-300"
+                    "fast preset, 1-step returns, 400-300 networks",
+                    "fast-n1-h400-300"
                 ),
             ]
         );
@@ -1004,22 +1085,25 @@ mod tests {
     #[test]
     fn runs_with_other_relabelling_shares_are_a_group_of_their_own() {
         let default = run_with(&[0.5; 4], 9.0);
-        assert_eq!(default.cfg.replay.replay_k, 4);
-        let mut more = run_with(&[0.9; 4], 9.0);
-        more.cfg.replay.replay_k = 8;
-        let mut also_narrow = run_with(&[0.9; 4], 9.0);
-        also_narrow.cfg.replay.replay_k = 8;
-        also_narrow.cfg.replay.n_step = 3;
-        also_narrow.cfg.agent.hidden = vec![128, 128, 128];
-        let runs = [default, more, also_narrow];
+        assert_eq!(default.cfg.replay.replay_k, 8);
+        let mut fewer = run_with(&[0.9; 4], 9.0);
+        fewer.cfg.replay.replay_k = 4;
+        // Push DDPG as the fast preset had it on 2026-12-18: every departure named.
+        let mut earlier = run_with(&[0.9; 4], 9.0);
+        earlier.cfg.replay.replay_k = 4;
+        earlier.cfg.replay.n_step = 1;
+        earlier.cfg.agent.hidden = vec![256, 256, 256];
+        earlier.cfg.agent.actor_batch_fraction = 1.0;
+        let runs = [default, fewer, earlier];
         assert_eq!(
             titles_and_slugs(&runs),
             [
                 row("fast preset", "fast"),
-                row("fast preset, 8 relabelled goals per real one", "fast-k8"),
+                row("fast preset, 4 relabelled goals per real one", "fast-k4"),
                 row(
-                    "fast preset, 3-step returns, 8 relabelled goals per real one, 3 × 128 networks",
-                    "fast-n3-k8-h128-128-128"
+                    "fast preset, 1-step returns, 4 relabelled goals per real one, 3 × 256 \
+                     networks, the actor's loss on the whole batch",
+                    "fast-n1-k4-h256-256-256-actor1000"
                 ),
             ]
         );
@@ -1055,11 +1139,11 @@ mod tests {
 
     #[test]
     fn runs_with_other_return_horizons_are_a_group_of_their_own() {
-        let one_step = run_with(&[0.5; 4], 9.0);
-        let mut three_step = run_with(&[0.9; 4], 9.0);
-        three_step.cfg.replay.n_step = 3;
+        let three_step = run_with(&[0.5; 4], 9.0);
+        let mut one_step = run_with(&[0.9; 4], 9.0);
+        one_step.cfg.replay.n_step = 1;
         let mut both = run_with(&[0.9; 4], 9.0);
-        both.cfg.replay.n_step = 3;
+        both.cfg.replay.n_step = 1;
         both.cfg.grasped_starts = 0.5;
         let runs = [one_step, three_step, both];
         let g = group(&runs);
@@ -1073,14 +1157,14 @@ mod tests {
             [
                 row("fast", "fast", "fast preset"),
                 row(
-                    "fast, 3-step returns",
-                    "fast-n3",
-                    "fast preset, 3-step returns"
+                    "fast, 1-step returns",
+                    "fast-n1",
+                    "fast preset, 1-step returns"
                 ),
                 row(
-                    "fast, grasped starts 0.5, 3-step returns",
-                    "fast-grasped500-n3",
-                    "fast preset, grasped starts 0.5, 3-step returns"
+                    "fast, grasped starts 0.5, 1-step returns",
+                    "fast-grasped500-n1",
+                    "fast preset, grasped starts 0.5, 1-step returns"
                 ),
             ]
         );

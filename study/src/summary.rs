@@ -115,28 +115,6 @@ fn median_and_each(v: &[f64], digits: usize) -> String {
     }
 }
 
-/// The mean epoch-to-epoch change of the test success once the run was solved (or, unsolved,
-/// once its 5-epoch mean first reached 0.9): how much a solved policy swings (the study calls
-/// TD3 "most stable"). None before then, or with fewer than two epochs after.
-fn swing(epochs: &[EpochMetrics]) -> Option<f64> {
-    let from = run_dir::metrics::solved_at(epochs)
-        .map(|m| m.epoch)
-        .or_else(|| {
-            epochs.windows(5).find_map(|w| {
-                let mean = w.iter().map(|m| m.success_rate).sum::<f64>() / 5.0;
-                (mean >= 0.9).then(|| w[4].epoch)
-            })
-        })?;
-    let after: Vec<f64> = epochs
-        .iter()
-        .filter(|m| m.epoch >= from)
-        .map(|m| m.success_rate)
-        .collect();
-    (after.len() >= 2).then(|| {
-        after.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f64>() / (after.len() - 1) as f64
-    })
-}
-
 /// The commits of a grid's cells: one, or each that appears.
 fn commits(cells: &[Cell]) -> String {
     let mut all: Vec<String> = cells
@@ -251,7 +229,7 @@ fn paper(cells: &[Cell], link: &str) -> String {
                 c.cfg.epochs,
                 fmt(&c.tested),
                 fmt(&c.target),
-                swing(&c.epochs).map_or("—".into(), |x| format!("{x:.3}")),
+                crate::swing_once_solved(&c.epochs).map_or("—".into(), |x| format!("{x:.3}")),
                 s.success
             );
         }
@@ -570,15 +548,14 @@ mod tests {
 
     #[test]
     fn the_swing_counts_from_the_solve() {
-        let e = [
-            m(1, 0.2, false),
-            m(2, 0.9, true),
-            m(3, 1.0, false),
-            m(4, 0.8, false),
-        ];
-        // |1.0 - 0.9| and |0.8 - 1.0| over 2 steps.
-        assert!((swing(&e).unwrap() - 0.15).abs() < 1e-12);
-        assert_eq!(swing(&e[..1]), None);
+        // Solved at epoch 2, then 1.0 and 0.8 by turns: nine changes of 0.2 after a first of 0.1.
+        let mut e = vec![m(1, 0.2, false), m(2, 0.9, true)];
+        e.extend((3..=11).map(|i| m(i, if i % 2 == 1 { 1.0 } else { 0.8 }, false)));
+        let swing = crate::swing_once_solved(&e).unwrap();
+        assert!((swing - (0.1 + 8.0 * 0.2) / 9.0).abs() < 1e-12, "{swing}");
+        // Stopped soon after it was solved: no swing to tell.
+        assert_eq!(crate::swing_once_solved(&e[..9]), None);
+        assert_eq!(crate::swing_once_solved(&e[..1]), None);
     }
 
     #[test]

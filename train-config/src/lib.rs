@@ -357,6 +357,14 @@ impl TrainConfig {
     /// under any of `ignore` (dotted prefixes such as `agent.threads` or `grpc`). What a sweep
     /// compares before it takes an existing run directory for one of its cells.
     pub fn differences(&self, other: &TrainConfig, ignore: &[&str]) -> Vec<String> {
+        self.changes(other, ignore)
+            .into_iter()
+            .map(|c| format!("{}: {}, {}", c.field, c.value, c.other))
+            .collect()
+    }
+
+    /// The fields whose values differ from `other`'s, in key order, but for `ignore`.
+    pub fn changes(&self, other: &TrainConfig, ignore: &[&str]) -> Vec<Change> {
         let tree = |c: &TrainConfig| toml::Value::try_from(c).expect("the config serialises");
         let mut out = Vec::new();
         diff_tree("", &tree(self), &tree(other), ignore, &mut out);
@@ -512,7 +520,15 @@ fn apply_overrides(tree: &mut toml::Value, overrides: &[String]) -> Result<(), C
 
 /// Appends `key: a, b` for every leaf where `a` and `b` differ (a key on one side only reads
 /// `unset` on the other).
-fn diff_tree(key: &str, a: &toml::Value, b: &toml::Value, ignore: &[&str], out: &mut Vec<String>) {
+/// One field in which two configs differ: its dotted name, this config's value and the other's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Change {
+    pub field: String,
+    pub value: toml::Value,
+    pub other: toml::Value,
+}
+
+fn diff_tree(key: &str, a: &toml::Value, b: &toml::Value, ignore: &[&str], out: &mut Vec<Change>) {
     let ignored = ignore
         .iter()
         .any(|i| key == *i || key.starts_with(&format!("{i}.")));
@@ -534,7 +550,11 @@ fn diff_tree(key: &str, a: &toml::Value, b: &toml::Value, ignore: &[&str], out: 
             diff_tree(&sub, va, vb, ignore, out);
         }
     } else if a != b {
-        out.push(format!("{key}: {a}, {b}"));
+        out.push(Change {
+            field: key.to_string(),
+            value: a.clone(),
+            other: b.clone(),
+        });
     }
 }
 

@@ -278,3 +278,89 @@ pub fn epoch_times(times: &[Timing], out: &Path, name: &str) -> Result<()> {
         .map_err(|e| e.to_string())
     })
 }
+
+/// The study's "stability" per task and algorithm for one setup: the swing once solved (solid,
+/// median over seeds) beside the spread of the test success over seeds (light).
+pub fn stability(groups: &Groups, setup: &Setup, out: &Path, name: &str) -> Result<()> {
+    let cell = |task: Task, algo: Algo| {
+        groups
+            .get(&(setup.clone(), task, algo))
+            .map(|runs| super::stability(runs))
+    };
+    let y_max = TASKS
+        .iter()
+        .flat_map(|t| ALGOS.iter().map(move |a| (*t, *a)))
+        .filter_map(|(t, a)| cell(t, a))
+        .flat_map(|s| [s.swing.unwrap_or(0.0), s.spread.unwrap_or(0.0)])
+        .fold(0.2, f64::max);
+    let (label_y, y_max) = (y_max * 1.08, y_max * 1.45);
+    let caption = format!(
+        "Stability, {}: swing once solved (solid) and spread over seeds (light)",
+        setup.title()
+    );
+    both!(out, name, (1100, 600), |root| {
+        (|| -> Result<(), Box<dyn std::error::Error + '_>> {
+            let mut chart = ChartBuilder::on(&root)
+                .caption(&caption, ("sans-serif", 22))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(56)
+                .build_cartesian_2d(0f64..4.0, 0f64..y_max)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(0)
+                .y_desc("test success: mean change a epoch / max − min")
+                .draw()?;
+            for (ti, task) in TASKS.iter().enumerate() {
+                chart.draw_series(std::iter::once(Text::new(
+                    task_title(*task),
+                    (ti as f64 + 0.38, label_y),
+                    ("sans-serif", 18),
+                )))?;
+                for (ai, algo) in ALGOS.iter().enumerate() {
+                    let Some(s) = cell(*task, *algo) else {
+                        continue;
+                    };
+                    let c = colour(*algo);
+                    let x0 = ti as f64 + 0.08 + ai as f64 * 0.28;
+                    if let Some(spread) = s.spread {
+                        chart.draw_series(std::iter::once(Rectangle::new(
+                            [(x0 + 0.12, 0.0), (x0 + 0.24, spread)],
+                            c.mix(0.3).filled(),
+                        )))?;
+                    }
+                    if let Some(swing) = s.swing {
+                        chart.draw_series(std::iter::once(Rectangle::new(
+                            [(x0, 0.0), (x0 + 0.12, swing)],
+                            c.filled(),
+                        )))?;
+                        chart.draw_series(std::iter::once(Text::new(
+                            format!("{swing:.2}"),
+                            (x0, swing + y_max * 0.01),
+                            ("sans-serif", 13),
+                        )))?;
+                    }
+                }
+            }
+            for algo in ALGOS {
+                let c = colour(algo);
+                chart
+                    .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
+                    .label(algo.to_string().to_uppercase())
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 15, y + 5)], c.filled())
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .margin(30)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()?;
+            Ok(())
+        })()
+        .map_err(|e| e.to_string())
+    })
+}

@@ -1,7 +1,7 @@
 //! The seed study's own numbers (`shared/seed-study.tex`), to print beside ours: its Table 1
 //! (400 epochs' training time), the success it reports in the text of its Figures 2–5, and the
-//! targets we hold ourselves to (issue 12: the study's findings, as success over 100 test
-//! episodes at the end of the run).
+//! targets we hold ourselves to (issue 48: the study's findings or better, as the median over
+//! seeds of success over 100 test episodes at the end of the run).
 
 use agents::Algo;
 use fetch_env::Task;
@@ -14,7 +14,7 @@ pub struct Study {
     pub success: &'static str,
     /// When it says the success reached ~100 %, where it says so.
     pub first: &'static str,
-    /// Our target for success over 100 test episodes at the end (None: the study reports failure).
+    /// Our target: the median over seeds of success over 100 test episodes at the end.
     pub target: Option<f64>,
     /// Table 1: seconds for [`EPOCHS`] epochs.
     pub total_s: f64,
@@ -31,20 +31,20 @@ pub fn of(task: Task, algo: Algo) -> Study {
         (Reach, Ddpg) => ("≈ 1.0 from the first epoch", "1", Some(1.0), hms(2, 56, 23)),
         (Reach, Td3) => ("≈ 1.0 from the first epoch", "1", Some(1.0), hms(3, 18, 32)),
         (Reach, Sac) => ("≈ 0.8, fluctuating", "—", Some(1.0), hms(3, 46, 20)),
-        (Push, Ddpg) => ("≈ 1.0", "≈ 50", Some(0.9), hms(3, 10, 46)),
-        (Push, Td3) => ("≈ 1.0, most stable", "≈ 80", Some(0.9), hms(3, 31, 14)),
-        (Push, Sac) => ("> 0.8, highly fluctuating", "—", Some(0.9), hms(4, 1, 2)),
-        (Slide, Ddpg) => ("> 0.5", "—", Some(0.5), hms(3, 13, 41)),
+        (Push, Ddpg) => ("≈ 1.0", "≈ 50", Some(0.95), hms(3, 10, 46)),
+        (Push, Td3) => ("≈ 1.0, most stable", "≈ 80", Some(0.95), hms(3, 31, 14)),
+        (Push, Sac) => ("> 0.8, highly fluctuating", "—", Some(0.95), hms(4, 1, 2)),
+        (Slide, Ddpg) => ("> 0.5", "—", Some(0.6), hms(3, 13, 41)),
         (Slide, Td3) => (
             "> 0.5, higher than DDPG at the end",
             "—",
-            Some(0.5),
+            Some(0.6),
             hms(3, 37, 38),
         ),
-        (Slide, Sac) => ("fails (≈ 0)", "—", None, hms(4, 5, 38)),
+        (Slide, Sac) => ("fails (≈ 0)", "—", Some(0.5), hms(4, 5, 38)),
         (PickAndPlace, Ddpg) => ("≈ 1.0 after 250 epochs", "≈ 250", Some(0.9), hms(3, 11, 55)),
         (PickAndPlace, Td3) => ("≈ 0.9, unstable", "—", Some(0.9), hms(3, 25, 56)),
-        (PickAndPlace, Sac) => ("≈ 0.4, rising", "—", Some(0.4), hms(3, 55, 47)),
+        (PickAndPlace, Sac) => ("≈ 0.4, rising", "—", Some(0.9), hms(3, 55, 47)),
     };
     Study {
         success,
