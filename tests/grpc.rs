@@ -1,6 +1,6 @@
 //! The learner's gRPC face from separate processes: `fetchrl status` during a run, checkpoint and
 //! graceful stop, a checkpoint asked for over gRPC that a killed learner continues from, and the
-//! token check.
+//! token checks: the shared token, and the role tokens that each open only their own calls.
 
 use std::path::Path;
 use std::process::Command;
@@ -369,6 +369,143 @@ fn missing_and_wrong_tokens_are_refused_and_counted() {
     );
 }
 
+/// `fetchrl status ARGS` with the token in `file`; its exit status and what it printed.
+fn status_with(dir: &Path, file: &Path, args: &[&str]) -> (bool, String) {
+    let mut all = vec!["--token-file", file.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let out = status(dir, &all, None);
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+#[test]
+fn each_role_token_opens_its_own_calls_and_no_others() {
+    let dir = run_dir("grpc-roles");
+    let token = |name: &str, value: &str| {
+        let f = dir.join(name);
+        std::fs::write(&f, format!("{value}\n")).unwrap();
+        f
+    };
+    let (actor_t, status_t, control_t) = (
+        token("actor.token", "actor-secret"),
+        token("status.token", "status-secret"),
+        token("control.token", "control-secret"),
+    );
+    let wrong = token("wrong.token", "not-a-token");
+    let sets = [
+        format!("grpc.token_file={:?}", actor_t.to_str().unwrap()),
+        format!("grpc.status_token_file={:?}", status_t.to_str().unwrap()),
+        format!("grpc.control_token_file={:?}", control_t.to_str().unwrap()),
+    ];
+    let mut all: Vec<&str> = TINY.to_vec();
+    all.extend(sets.iter().map(String::as_str));
+    write_config(&dir, "reach", "ddpg", &all);
+    let d = dir.to_str().unwrap();
+    let mut learner = Proc::spawn(&["learner", "--run-dir", d], dir.join("learner.log"));
+    wait_for_addr(&dir);
+    let url = format!(
+        "http://{}",
+        std::fs::read_to_string(dir.join("grpc.addr"))
+            .unwrap()
+            .trim()
+    );
+    let actor_dir = dir.join("actor");
+    let actor_dir_s = actor_dir.to_str().unwrap();
+    let mut actor = Proc::spawn(
+        &[
+            "actor",
+            "--run-dir",
+            actor_dir_s,
+            "--actor-id",
+            "0",
+            "--learner",
+            &url,
+            "--token-file",
+            actor_t.to_str().unwrap(),
+        ],
+        dir.join("actor.log"),
+    );
+    // The status token reads the status: the actor with the actors' token delivers.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let (ok, out) = status_with(&dir, &status_t, &["--json"]);
+        assert!(ok, "the status token reads the status: {out}");
+        let s: serde_json::Value = serde_json::from_str(&out).expect("json");
+        if s["episodes"].as_u64().unwrap_or(0) >= 6 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the actor never delivered: {}",
+            actor.output()
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    // Each refusal: the status token may not control, the actors' token may neither read the
+    // status nor control, a wrong token nothing; an actor with the status token is refused.
+    let refusals: [(&Path, &[&str], &str); 5] = [
+        (&status_t, &["--checkpoint"], "PermissionDenied"),
+        (&status_t, &["--stop"], "PermissionDenied"),
+        (&actor_t, &["--json"], "PermissionDenied"),
+        (&actor_t, &["--stop"], "PermissionDenied"),
+        (&wrong, &["--json"], "missing or wrong token"),
+    ];
+    for (file, args, why) in refusals {
+        let (ok, out) = status_with(&dir, file, args);
+        assert!(!ok, "{} {args:?} must be refused: {out}", file.display());
+        assert!(
+            out.contains(why) || out.contains(&why.to_lowercase()),
+            "{args:?}: {out}"
+        );
+    }
+    let bad_actor_dir = dir.join("bad-actor");
+    let mut bad_actor = Proc::spawn(
+        &[
+            "actor",
+            "--run-dir",
+            bad_actor_dir.to_str().unwrap(),
+            "--actor-id",
+            "1",
+            "--learner",
+            &url,
+            "--token-file",
+            status_t.to_str().unwrap(),
+        ],
+        dir.join("bad-actor.log"),
+    );
+    let st = bad_actor
+        .wait_for(Duration::from_secs(60))
+        .expect("a refused actor exits");
+    assert!(!st.success(), "{}", bad_actor.output());
+    assert!(
+        bad_actor.output().contains("refused this actor's token"),
+        "{}",
+        bad_actor.output()
+    );
+    // The control token checkpoints and reads the status; the refusals are counted.
+    let (ok, out) = status_with(&dir, &control_t, &["--checkpoint"]);
+    assert!(ok, "the control token checkpoints: {out}");
+    let (ok, out) = status_with(&dir, &control_t, &["--json"]);
+    assert!(ok, "{out}");
+    let s: serde_json::Value = serde_json::from_str(&out).expect("json");
+    assert_eq!(
+        s["permission_denied"], 5,
+        "4 status calls and the actor's: {s}"
+    );
+    assert_eq!(s["unauthenticated"], 1, "{s}");
+    assert_eq!(s["actors"].as_array().map(Vec::len), Some(1), "{s}");
+    let (ok, out) = status_with(&dir, &control_t, &["--stop"]);
+    assert!(ok, "the control token stops the run: {out}");
+    for (p, name) in [(&mut learner, "learner"), (&mut actor, "actor")] {
+        let st = p
+            .wait_for(Duration::from_secs(60))
+            .unwrap_or_else(|| panic!("{name} did not exit"));
+        assert!(st.success(), "{name}: {}", p.output());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_public_bind_without_a_token_is_refused_at_start() {
     let dir = run_dir("grpc-public");
@@ -660,7 +797,8 @@ fn a_server_answers_in_its_protocol_before_the_first_status() {
         max_record: 1024,
     };
     let bind = "127.0.0.1:0".parse().expect("address");
-    let (server, _control) = grpc::StatusServer::start(bind, None, remote, None).expect("server");
+    let (server, _control) =
+        grpc::StatusServer::start(bind, grpc::Tokens::default(), remote, None).expect("server");
     let addr = server.local_addr().to_string();
     let mut client = grpc::Client::connect(&addr, None).expect("connect");
     let s = client.status().expect("a status in protocol 1");

@@ -543,8 +543,12 @@ pub fn grpc(episodes: usize, broadcasts: usize, json: bool) -> Result<()> {
         queue: 64,
         max_record: bytes.len(),
     };
-    let (mut server, _control) =
-        grpc::StatusServer::start("127.0.0.1:0".parse()?, None, remote, None)?;
+    let (mut server, _control) = grpc::StatusServer::start(
+        "127.0.0.1:0".parse()?,
+        grpc::Tokens::default(),
+        remote,
+        None,
+    )?;
     let addr = server.local_addr();
     let mut queue = server.take_remote().context("remote queue")?;
     // The learner side: decode + validate + acknowledge every episode.

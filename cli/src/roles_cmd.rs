@@ -197,6 +197,10 @@ fn fetch_run_config(
         let attempt = grpc::Client::connect_tls(url, token, ca).and_then(|mut c| c.run_config());
         match attempt {
             Ok(r) => break r,
+            // A refused token stays refused: say so now rather than after the wait.
+            Err(e) if e.is_refused() => {
+                anyhow::bail!("{url} refused this actor's token: {e}")
+            }
             Err(e) if std::time::Instant::now() >= deadline => {
                 return Err(e).with_context(|| format!("asking {url} for the run's config"))
             }

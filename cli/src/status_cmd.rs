@@ -23,7 +23,8 @@ pub struct StatusArgs {
     /// One JSON object per status (for scripts).
     #[arg(long)]
     pub json: bool,
-    /// File with the shared token (else FETCHRL_TOKEN).
+    /// File with a token: the shared one, or the status or control token where the learner has
+    /// them (else FETCHRL_TOKEN). --stop and --checkpoint need the control token there.
     #[arg(long)]
     pub token_file: Option<PathBuf>,
     /// Connect over TLS, trusting this PEM CA certificate.
@@ -142,6 +143,7 @@ pub fn to_json(s: &pb::Status) -> serde_json::Value {
         "rejected": s.rejected,
         "dropped": s.dropped,
         "unauthenticated": s.unauthenticated,
+        "permission_denied": s.permission_denied,
         "uptime_s": s.uptime_s,
     })
 }
@@ -154,7 +156,7 @@ fn table(s: &pb::Status) -> String {
          env steps {:>10}  episodes {:>7}  updates {:>9}  replay {:>8}  weights v{}\n\
          env steps/s {:>8.0}  updates/s {:>7.0}\n\
          success latest {}  best {}  critic {:.4}  actor {:.3}  q {:.2}{}\n\
-         refused {}  dropped {}  unauthenticated {}\n",
+         refused {}  dropped {}  unauthenticated {}  permission denied {}\n",
         s.run_id,
         s.task,
         s.algorithm,
@@ -178,6 +180,7 @@ fn table(s: &pb::Status) -> String {
         s.rejected,
         s.dropped,
         s.unauthenticated,
+        s.permission_denied,
     );
     if !s.success_history.is_empty() {
         let tail: Vec<String> = s

@@ -13,12 +13,32 @@ use crate::pb::training_client::TrainingClient;
 pub enum ClientError {
     #[error("cannot reach the learner at {addr}: {message}")]
     Connect { addr: String, message: String },
-    #[error("{0}")]
-    Rpc(#[from] tonic::Status),
+    /// The learner answered with an error: its message and gRPC code (`PermissionDenied`, …).
+    #[error("{} ({:?})", .0.message(), .0.code())]
+    Rpc(tonic::Status),
     #[error("the learner speaks protocol {0}, this client speaks 1")]
     Protocol(i32),
     #[error("{0}")]
     Runtime(String),
+}
+
+// Not `#[from]`: that would also make the status the error's source, and every chain printed
+// (`{:#}`) would say it twice.
+impl From<tonic::Status> for ClientError {
+    fn from(s: tonic::Status) -> Self {
+        ClientError::Rpc(s)
+    }
+}
+
+impl ClientError {
+    /// Whether the learner refused the call's token (missing, wrong, or without the call's
+    /// role): asking again with the same token cannot help.
+    pub fn is_refused(&self) -> bool {
+        matches!(self, ClientError::Rpc(s) if matches!(
+            s.code(),
+            tonic::Code::Unauthenticated | tonic::Code::PermissionDenied
+        ))
+    }
 }
 
 /// A connection to a learner's `Training` service.

@@ -19,4 +19,4 @@ pub mod pb {
 pub use client::{Client, ClientError};
 pub use link::GrpcLink;
 pub use remote::{RemoteEpisode, RemoteQueue};
-pub use server::{Control, RemoteOptions, ServerError, StatusServer, TlsFiles};
+pub use server::{Control, RemoteOptions, ServerError, StatusServer, TlsFiles, Tokens};

@@ -196,7 +196,12 @@ impl GrpcLink {
         let acks = self
             .rt()
             .block_on(client.stream_episodes(tokio_stream::wrappers::ReceiverStream::new(rx)))
-            .map_err(|e| terr("stream")(&e))?
+            .map_err(|e| match e.code() {
+                tonic::Code::Unauthenticated | tonic::Code::PermissionDenied => {
+                    TransportError::Refused(e.message().to_string())
+                }
+                _ => terr("stream")(&e),
+            })?
             .into_inner();
         // Everything not acknowledged goes again; the learner drops what it already stored.
         for (seq, rec) in &self.pending {
@@ -268,6 +273,9 @@ impl ActorLink for GrpcLink {
             if self.stream.is_none() {
                 self.reconnects += 1;
                 if let Err(e) = self.connect() {
+                    if matches!(e, TransportError::Refused(_)) {
+                        return Err(e);
+                    }
                     // Say why once per outage, not on every retry.
                     if !self.reported_outage {
                         eprintln!("actor: cannot reach the learner ({e}); retrying");

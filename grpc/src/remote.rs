@@ -41,6 +41,7 @@ pub(crate) struct TransportService {
     pub(crate) weights: watch::Receiver<Option<Arc<pb::WeightsMessage>>>,
     /// Largest episode record accepted (bigger ones are refused before they are queued).
     pub(crate) max_record: usize,
+    pub(crate) guard: crate::server::Guard,
 }
 
 type AckStream = Pin<Box<dyn Stream<Item = Result<pb::EpisodeAck, RpcStatus>> + Send>>;
@@ -54,6 +55,7 @@ impl Transport for TransportService {
         &self,
         req: Request<Streaming<pb::EpisodeMessage>>,
     ) -> Result<Response<AckStream>, RpcStatus> {
+        self.guard.require(&req, crate::server::Role::Actor)?;
         let mut inbound = req.into_inner();
         // Acks for at most the learner's queue plus a margin; the reader waits when it is full.
         let (ack_tx, ack_rx) = mpsc::channel(64);
@@ -104,8 +106,9 @@ impl Transport for TransportService {
 
     async fn subscribe_weights(
         &self,
-        _: Request<pb::SubscribeWeightsRequest>,
+        req: Request<pb::SubscribeWeightsRequest>,
     ) -> Result<Response<WeightsStream>, RpcStatus> {
+        self.guard.require(&req, crate::server::Role::Actor)?;
         let mut rx = self.weights.clone();
         let (tx, out) = mpsc::channel(2);
         tokio::spawn(async move {

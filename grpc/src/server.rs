@@ -1,5 +1,5 @@
 //! The learner's gRPC server: `Training` (status, watch, checkpoint, stop), gRPC health and server
-//! reflection, behind a shared-token check. It runs on its own tokio runtime thread; the learner's
+//! reflection, behind a token check that gives each token its roles (actor, status, control). It runs on its own tokio runtime thread; the learner's
 //! synchronous loop publishes snapshots into it and polls the control commands it queues.
 
 use std::net::SocketAddr;
@@ -49,6 +49,116 @@ pub enum ServerError {
     Tls(String),
 }
 
+/// The tokens the server accepts. A call presents one (`authorization: Bearer <token>`) and may
+/// do what its token's roles allow: the shared token is the actors' (episodes, weights, the
+/// run's config) and holds every role that has no token of its own; the status token reads the
+/// status; the control token checkpoints and stops the run, and reads the status. No token at
+/// all: every call may do everything (loopback only).
+#[derive(Debug, Clone, Default)]
+pub struct Tokens {
+    pub shared: Option<String>,
+    pub status: Option<String>,
+    pub control: Option<String>,
+}
+
+impl Tokens {
+    /// Only the shared token, as compose and Swarm give one secret.
+    pub fn shared(token: Option<String>) -> Self {
+        Tokens {
+            shared: token,
+            ..Default::default()
+        }
+    }
+
+    fn none(&self) -> bool {
+        self.shared.is_none() && self.status.is_none() && self.control.is_none()
+    }
+
+    /// The roles `got` holds, or None for a token that is none of them.
+    fn roles(&self, got: Option<&str>) -> Option<Roles> {
+        if self.none() {
+            return Some(Roles::ALL);
+        }
+        let is = |t: &Option<String>| matches!((t, got), (Some(want), Some(got)) if constant_time_eq(got.as_bytes(), want.as_bytes()));
+        if is(&self.control) {
+            return Some(Roles {
+                actor: false,
+                status: true,
+                control: true,
+            });
+        }
+        if is(&self.status) {
+            return Some(Roles {
+                actor: false,
+                status: true,
+                control: false,
+            });
+        }
+        is(&self.shared).then_some(Roles {
+            actor: true,
+            status: self.status.is_none(),
+            control: self.control.is_none(),
+        })
+    }
+}
+
+/// What a call may do, set on the request by the token check and asked by each method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Roles {
+    actor: bool,
+    status: bool,
+    control: bool,
+}
+
+impl Roles {
+    const ALL: Roles = Roles {
+        actor: true,
+        status: true,
+        control: true,
+    };
+}
+
+/// A power a method needs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Role {
+    Actor,
+    Status,
+    Control,
+}
+
+/// Refuses, with PERMISSION_DENIED and counted, a call whose token lacks `role`.
+#[derive(Clone)]
+pub(crate) struct Guard {
+    denied: Arc<AtomicU64>,
+}
+
+impl Guard {
+    pub(crate) fn require<T>(&self, req: &Request<T>, role: Role) -> Result<(), RpcStatus> {
+        let roles = req.extensions().get::<Roles>().copied().unwrap_or(Roles {
+            actor: false,
+            status: false,
+            control: false,
+        });
+        let ok = match role {
+            Role::Actor => roles.actor,
+            Role::Status => roles.status,
+            Role::Control => roles.control,
+        };
+        if ok {
+            return Ok(());
+        }
+        self.denied.fetch_add(1, Ordering::Relaxed);
+        Err(RpcStatus::permission_denied(format!(
+            "this token may not {}",
+            match role {
+                Role::Actor => "act (send episodes, take weights or the run's config)",
+                Role::Status => "read the status",
+                Role::Control => "checkpoint or stop the run",
+            }
+        )))
+    }
+}
+
 /// A server certificate and key (PEM), to serve TLS instead of plaintext.
 #[derive(Debug, Clone)]
 pub struct TlsFiles {
@@ -70,6 +180,7 @@ struct Shared {
     run_config: Mutex<Option<pb::RunConfig>>,
     control: Mutex<mpsc::Sender<Control>>,
     unauthenticated: AtomicU64,
+    permission_denied: Arc<AtomicU64>,
 }
 
 /// A running server; dropping it shuts it down.
@@ -86,7 +197,7 @@ impl StatusServer {
     /// Binds `bind` and serves until dropped. Returns the server and the control commands.
     pub fn start(
         bind: SocketAddr,
-        token: Option<String>,
+        tokens: Tokens,
         remote: RemoteOptions,
         tls: Option<TlsFiles>,
     ) -> Result<(StatusServer, mpsc::Receiver<Control>), ServerError> {
@@ -100,7 +211,7 @@ impl StatusServer {
             }
             None => None,
         };
-        if !bind.ip().is_loopback() && token.is_none() {
+        if !bind.ip().is_loopback() && tokens.none() {
             return Err(ServerError::PublicWithoutToken(bind));
         }
         let (ctl_tx, ctl_rx) = mpsc::channel();
@@ -115,7 +226,11 @@ impl StatusServer {
             run_config: Mutex::new(None),
             control: Mutex::new(ctl_tx),
             unauthenticated: AtomicU64::new(0),
+            permission_denied: Arc::new(AtomicU64::new(0)),
         });
+        let guard = Guard {
+            denied: shared.permission_denied.clone(),
+        };
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("grpc")
@@ -131,6 +246,7 @@ impl StatusServer {
         let (stop_tx, stop_rx) = oneshot::channel::<()>();
         let svc = TrainingService {
             shared: shared.clone(),
+            guard: guard.clone(),
         };
         let (episodes_tx, episodes_rx) = tokio::sync::mpsc::channel(remote.queue.max(1));
         let (weights_tx, weights_rx) = tokio::sync::watch::channel(None);
@@ -138,9 +254,10 @@ impl StatusServer {
             episodes: episodes_tx,
             weights: weights_rx,
             max_record: remote.max_record,
+            guard,
         };
         let check = TokenCheck {
-            token: token.map(Arc::from),
+            tokens: Arc::new(tokens),
             shared: shared.clone(),
         };
         let thread = std::thread::Builder::new()
@@ -216,6 +333,7 @@ impl StatusServer {
         let mut s = self.shared.status.lock().unwrap_or_else(|p| p.into_inner());
         f(&mut s);
         s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+        s.permission_denied = self.shared.permission_denied.load(Ordering::Relaxed);
     }
 
     /// What `GetRunConfig` answers: the run's resolved config and id.
@@ -249,6 +367,11 @@ impl StatusServer {
     pub fn unauthenticated(&self) -> u64 {
         self.shared.unauthenticated.load(Ordering::Relaxed)
     }
+
+    /// Calls refused because their token lacks the role the call needs.
+    pub fn permission_denied(&self) -> u64 {
+        self.shared.permission_denied.load(Ordering::Relaxed)
+    }
 }
 
 impl Drop for StatusServer {
@@ -270,26 +393,27 @@ impl Drop for StatusServer {
     }
 }
 
-/// `authorization: Bearer <token>` on every call when a token is set.
+/// `authorization: Bearer <token>` on every call when a token is set: an unknown or missing one
+/// is refused (UNAUTHENTICATED, counted); a known one's roles go with the request.
 #[derive(Clone)]
 struct TokenCheck {
-    token: Option<Arc<str>>,
+    tokens: Arc<Tokens>,
     shared: Arc<Shared>,
 }
 
 impl tonic::service::Interceptor for TokenCheck {
-    fn call(&mut self, req: Request<()>) -> Result<Request<()>, RpcStatus> {
-        let Some(want) = self.token.as_deref() else {
-            return Ok(req);
-        };
+    fn call(&mut self, mut req: Request<()>) -> Result<Request<()>, RpcStatus> {
         let got = req
             .metadata()
             .get("authorization")
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
-        match got {
-            Some(t) if constant_time_eq(t.as_bytes(), want.as_bytes()) => Ok(req),
-            _ => {
+        match self.tokens.roles(got) {
+            Some(roles) => {
+                req.extensions_mut().insert(roles);
+                Ok(req)
+            }
+            None => {
                 self.shared.unauthenticated.fetch_add(1, Ordering::Relaxed);
                 Err(RpcStatus::unauthenticated("missing or wrong token"))
             }
@@ -306,6 +430,7 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 
 struct TrainingService {
     shared: Arc<Shared>,
+    guard: Guard,
 }
 
 impl TrainingService {
@@ -317,6 +442,7 @@ impl TrainingService {
             .unwrap_or_else(|p| p.into_inner())
             .clone();
         s.unauthenticated = self.shared.unauthenticated.load(Ordering::Relaxed);
+        s.permission_denied = self.shared.permission_denied.load(Ordering::Relaxed);
         s
     }
     fn send(&self, c: Control) -> Result<(), RpcStatus> {
@@ -335,8 +461,9 @@ type StatusStream = Pin<Box<dyn Stream<Item = Result<pb::Status, RpcStatus>> + S
 impl Training for TrainingService {
     async fn get_status(
         &self,
-        _: Request<pb::GetStatusRequest>,
+        req: Request<pb::GetStatusRequest>,
     ) -> Result<Response<pb::Status>, RpcStatus> {
+        self.guard.require(&req, Role::Status)?;
         Ok(Response::new(self.snapshot()))
     }
 
@@ -346,11 +473,12 @@ impl Training for TrainingService {
         &self,
         req: Request<pb::WatchStatusRequest>,
     ) -> Result<Response<StatusStream>, RpcStatus> {
+        self.guard.require(&req, Role::Status)?;
         let ms = match req.into_inner().interval_ms {
             0 => 1000,
             n => n.clamp(100, 60_000),
         };
-        let shared = self.shared.clone();
+        let (shared, guard) = (self.shared.clone(), self.guard.clone());
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(u64::from(ms)));
@@ -358,6 +486,7 @@ impl Training for TrainingService {
                 tick.tick().await;
                 let s = TrainingService {
                     shared: shared.clone(),
+                    guard: guard.clone(),
                 }
                 .snapshot();
                 let done = s.state == pb::RunState::Done as i32;
@@ -373,8 +502,9 @@ impl Training for TrainingService {
 
     async fn save_checkpoint(
         &self,
-        _: Request<pb::SaveCheckpointRequest>,
+        req: Request<pb::SaveCheckpointRequest>,
     ) -> Result<Response<pb::SaveCheckpointReply>, RpcStatus> {
+        self.guard.require(&req, Role::Control)?;
         let (tx, rx) = oneshot::channel();
         self.send(Control::Save(tx))?;
         match tokio::time::timeout(Duration::from_secs(120), rx).await {
@@ -391,8 +521,9 @@ impl Training for TrainingService {
 
     async fn stop(
         &self,
-        _: Request<pb::StopRequest>,
+        req: Request<pb::StopRequest>,
     ) -> Result<Response<pb::StopReply>, RpcStatus> {
+        self.guard.require(&req, Role::Control)?;
         let state = self.snapshot().state;
         let already = state == pb::RunState::Stopping as i32 || state == pb::RunState::Done as i32;
         if !already {
@@ -403,8 +534,9 @@ impl Training for TrainingService {
 
     async fn get_run_config(
         &self,
-        _: Request<pb::GetRunConfigRequest>,
+        req: Request<pb::GetRunConfigRequest>,
     ) -> Result<Response<pb::RunConfig>, RpcStatus> {
+        self.guard.require(&req, Role::Actor)?;
         let cfg = self
             .shared
             .run_config
@@ -413,5 +545,47 @@ impl Training for TrainingService {
             .clone();
         cfg.map(Response::new)
             .ok_or_else(|| RpcStatus::unavailable("the learner has not published its config yet"))
+    }
+}
+
+#[cfg(test)]
+mod role_tests {
+    use super::*;
+
+    fn t(s: &str) -> Option<String> {
+        Some(s.to_string())
+    }
+
+    #[test]
+    fn the_shared_token_holds_every_role_without_a_token_of_its_own() {
+        let all = Roles::ALL;
+        assert_eq!(Tokens::default().roles(None), Some(all));
+        let one = Tokens::shared(t("a"));
+        assert_eq!(one.roles(Some("a")), Some(all));
+        assert_eq!(one.roles(Some("b")), None);
+        assert_eq!(one.roles(None), None);
+        let with_control = Tokens {
+            control: t("c"),
+            ..Tokens::shared(t("a"))
+        };
+        let shared = with_control.roles(Some("a")).unwrap();
+        assert!(shared.actor && shared.status && !shared.control);
+        let control = with_control.roles(Some("c")).unwrap();
+        assert!(!control.actor && control.status && control.control);
+        let three = Tokens {
+            shared: t("a"),
+            status: t("s"),
+            control: t("c"),
+        };
+        let shared = three.roles(Some("a")).unwrap();
+        assert!(shared.actor && !shared.status && !shared.control);
+        let status = three.roles(Some("s")).unwrap();
+        assert!(!status.actor && status.status && !status.control);
+        // A status token alone, no shared one: actors are refused, not let in.
+        let no_shared = Tokens {
+            status: t("s"),
+            ..Default::default()
+        };
+        assert_eq!(no_shared.roles(None), None);
     }
 }

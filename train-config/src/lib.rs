@@ -138,9 +138,17 @@ pub struct GrpcConfig {
     /// Bind address; port 0 picks a free one (written to `grpc.addr` in the run directory).
     /// Valid: HOST:PORT; a non-loopback address requires a token.
     pub bind: String,
-    /// File holding the shared token (else the FETCHRL_TOKEN environment variable, else none).
+    /// File holding the shared token (else the FETCHRL_TOKEN environment variable, else none):
+    /// the actors' token, and every other role's that has no file of its own.
     /// Valid: a readable, non-empty file; unset.
     pub token_file: Option<String>,
+    /// File holding the read-only status token (GetStatus, WatchStatus); with it set, the
+    /// shared token no longer reads the status. Valid: a readable, non-empty file; unset.
+    pub status_token_file: Option<String>,
+    /// File holding the control token (SaveCheckpoint, Stop; it reads the status too); with it
+    /// set, the shared token can no longer stop the run. Valid: a readable, non-empty file;
+    /// unset.
+    pub control_token_file: Option<String>,
     /// PEM certificate: serve TLS. Valid: a path, set together with `tls_key`; unset.
     pub tls_cert: Option<String>,
     /// PEM private key of `tls_cert`. Valid: a path, set together with `tls_cert`; unset.
@@ -153,31 +161,74 @@ impl Default for GrpcConfig {
             enabled: true,
             bind: "127.0.0.1:50051".into(),
             token_file: None,
+            status_token_file: None,
+            control_token_file: None,
             tls_cert: None,
             tls_key: None,
         }
     }
 }
 
+/// The tokens the learner accepts, one per power: the shared one (actors, and every role
+/// without a token of its own), the read-only status one and the control one.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RoleTokens {
+    pub shared: Option<String>,
+    pub status: Option<String>,
+    pub control: Option<String>,
+}
+
 impl GrpcConfig {
     /// The token from `token_file` or `FETCHRL_TOKEN`, trimmed; None when neither is set.
     pub fn token(&self) -> Result<Option<String>, ConfigError> {
         if let Some(path) = &self.token_file {
-            let t = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-                path: path.clone(),
-                source,
-            })?;
-            let t = t.trim().to_string();
-            if t.is_empty() {
-                return Err(ConfigError::Invalid(format!("token file {path} is empty")));
-            }
-            return Ok(Some(t));
+            return read_token(path).map(Some);
         }
         Ok(std::env::var("FETCHRL_TOKEN")
             .ok()
             .map(|t| t.trim().to_string())
             .filter(|t| !t.is_empty()))
     }
+
+    /// Every role's token: the shared one, and those of `status_token_file` and
+    /// `control_token_file`. Two roles with the same token are refused: one would hold both.
+    pub fn role_tokens(&self) -> Result<RoleTokens, ConfigError> {
+        let file = |f: &Option<String>| f.as_deref().map(read_token).transpose();
+        let tokens = RoleTokens {
+            shared: self.token()?,
+            status: file(&self.status_token_file)?,
+            control: file(&self.control_token_file)?,
+        };
+        let all = [&tokens.shared, &tokens.status, &tokens.control];
+        for (i, a) in all.iter().enumerate() {
+            if let Some(a) = a {
+                if all[i + 1..]
+                    .iter()
+                    .any(|b| b.as_deref() == Some(a.as_str()))
+                {
+                    return Err(ConfigError::Invalid(
+                        "two of the shared, status and control tokens are the same: each role \
+                         needs a token of its own"
+                            .into(),
+                    ));
+                }
+            }
+        }
+        Ok(tokens)
+    }
+}
+
+/// A token file's content, trimmed; empty is refused.
+fn read_token(path: &str) -> Result<String, ConfigError> {
+    let t = std::fs::read_to_string(path).map_err(|source| ConfigError::TokenFile {
+        path: path.into(),
+        source,
+    })?;
+    let t = t.trim().to_string();
+    if t.is_empty() {
+        return Err(ConfigError::Invalid(format!("token file {path} is empty")));
+    }
+    Ok(t)
 }
 
 /// Sizing of the one-host transport.
@@ -209,6 +260,11 @@ impl Default for TransportConfig {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigError {
+    #[error("cannot read token file {path}: {source}")]
+    TokenFile {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("cannot read config file {path}: {source}")]
     Read {
         path: String,

@@ -65,6 +65,14 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
         "grpc.token_file",
         Err("a path, read when the learner starts (a missing file is refused then)"),
     ),
+    (
+        "grpc.status_token_file",
+        Err("a path, read when the learner starts (a missing file is refused then)"),
+    ),
+    (
+        "grpc.control_token_file",
+        Err("a path, read when the learner starts (a missing file is refused then)"),
+    ),
     ("grpc.tls_cert", Ok("\"/cert.pem\"")),
     ("grpc.tls_key", Ok("\"/key.pem\"")),
     ("solve.episodes", Err("0 = no check; any count is a choice")),

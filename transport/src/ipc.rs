@@ -32,6 +32,10 @@ pub enum TransportError {
     Grpc { what: &'static str, message: String },
     #[error("shutting down")]
     Shutdown,
+    /// The learner refused this actor's token (missing, wrong, or without the actor's role):
+    /// retrying cannot help.
+    #[error("the learner refused this actor: {0}")]
+    Refused(String),
     #[error("record of {len} bytes exceeds the service's {max}-byte slots")]
     TooLarge { len: usize, max: usize },
 }

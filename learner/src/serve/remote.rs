@@ -18,7 +18,12 @@ pub(crate) fn start_grpc(
         cfg.grpc.bind.parse().map_err(|_| {
             Error::Config(format!("grpc.bind = {:?} is not HOST:PORT", cfg.grpc.bind))
         })?;
-    let token = cfg.grpc.token()?;
+    let t = cfg.grpc.role_tokens()?;
+    let tokens = grpc::Tokens {
+        shared: t.shared,
+        status: t.status,
+        control: t.control,
+    };
     let tls = match (&cfg.grpc.tls_cert, &cfg.grpc.tls_key) {
         (Some(cert), Some(key)) => Some(grpc::TlsFiles {
             cert: cert.into(),
@@ -30,7 +35,7 @@ pub(crate) fn start_grpc(
         queue: cfg.transport.episode_queue,
         max_record: transport::wire::episode_len(shape),
     };
-    let started = match grpc::StatusServer::start(bind, token.clone(), remote, tls.clone()) {
+    let started = match grpc::StatusServer::start(bind, tokens.clone(), remote, tls.clone()) {
         Err(grpc::ServerError::Bind { source, .. })
             if opts.grpc_fallback
                 && bind.port() != 0
@@ -42,7 +47,7 @@ pub(crate) fn start_grpc(
                 run_dir.display()
             );
             let free = std::net::SocketAddr::new(bind.ip(), 0);
-            grpc::StatusServer::start(free, token, remote, tls)
+            grpc::StatusServer::start(free, tokens, remote, tls)
         }
         other => other,
     };
