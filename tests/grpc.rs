@@ -369,6 +369,68 @@ fn missing_and_wrong_tokens_are_refused_and_counted() {
     );
 }
 
+#[test]
+fn a_remote_actor_is_served_beside_a_local_one_the_learner_cannot_keep_up_with() {
+    let dir = run_dir("grpc-fair");
+    // Updates heavy enough that the learner is the bound: the shared-memory actor always has an
+    // episode queued.
+    let mut sets: Vec<&str> = TINY
+        .iter()
+        .copied()
+        .filter(|s| !s.starts_with("updates_per_episode"))
+        .collect();
+    sets.push("updates_per_episode=400");
+    write_config(&dir, "reach", "ddpg", &sets);
+    let d = dir.to_str().unwrap();
+    let mut learner = Proc::spawn(&["learner", "--run-dir", d], dir.join("learner.log"));
+    wait_for_addr(&dir);
+    let url = format!(
+        "http://{}",
+        std::fs::read_to_string(dir.join("grpc.addr"))
+            .unwrap()
+            .trim()
+    );
+    let remote_dir = dir.join("remote");
+    let _remote = Proc::spawn(
+        &[
+            "actor",
+            "--run-dir",
+            remote_dir.to_str().unwrap(),
+            "--actor-id",
+            "1",
+            "--learner",
+            &url,
+        ],
+        dir.join("actor-1.log"),
+    );
+    let of = |s: &serde_json::Value, id: u64| {
+        actor_episodes(s)
+            .iter()
+            .find(|a| a.0 == id)
+            .map_or(0, |a| a.1)
+    };
+    let s = wait_status(&dir, "the remote actor delivering", |s| of(s, 1) >= 2);
+    let remote_before = of(&s, 1);
+    let _local = Proc::spawn(
+        &["actor", "--run-dir", d, "--actor-id", "0", "--envs", "4"],
+        dir.join("actor-0.log"),
+    );
+    // Counted in episodes, not seconds: while the local actor has 60 stored, the remote one,
+    // served in turn, has as many more; served only when shared memory is empty, next to none.
+    let s = wait_status(&dir, "60 local episodes stored", |s| of(s, 0) >= 60);
+    let remote_gained = of(&s, 1) - remote_before;
+    assert!(
+        remote_gained >= 20,
+        "the remote actor stored {remote_gained} while the local one stored {}: {s}",
+        of(&s, 0)
+    );
+    let _ = status(&dir, &["--stop"], None);
+    learner
+        .wait_for(Duration::from_secs(60))
+        .expect("the learner stops");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `fetchrl status ARGS` with the token in `file`; its exit status and what it printed.
 fn status_with(dir: &Path, file: &Path, args: &[&str]) -> (bool, String) {
     let mut all = vec!["--token-file", file.to_str().unwrap()];

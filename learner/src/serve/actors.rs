@@ -116,6 +116,10 @@ pub(crate) fn track_actor(
                 a.dropped += gap;
             }
             a.restored = false;
+            // Restored from a checkpoint without one, or restarted elsewhere: where it is now.
+            if a.host != host {
+                a.host = host.to_string();
+            }
             a.incarnation = incarnation;
             a.next_sequence = sequence + 1;
             a.last_seen = Instant::now();
@@ -251,6 +255,10 @@ mod tests {
         ));
         count_stored(&mut actors, 3, TransportKind::Grpc);
         let a = &actors[0];
+        assert_eq!(
+            a.host, "h",
+            "a restored actor's host is known again once it delivers"
+        );
         assert_eq!(
             (a.episodes, a.duplicates, a.lost_in_restart, a.dropped),
             (7, 1, 6, 0)

@@ -31,6 +31,8 @@ pub(crate) struct LearnerState<'o> {
     run_id: u64,
     /// Shared memory first, then remote actors.
     sources: Vec<Box<dyn EpisodeSource>>,
+    /// The source asked first for the next episode.
+    next_source: usize,
     weights_tx: transport::ipc::Latest,
     epoch_tx: transport::ipc::Latest,
     evals_rx: transport::ipc::Receiver,
@@ -95,6 +97,7 @@ impl<'o> LearnerState<'o> {
             shape,
             run_id,
             sources,
+            next_source: 0,
             grpc,
             report: ServeReport::default(),
             versions: VersionLease::open(&opts.run_dir)?,
@@ -179,10 +182,15 @@ impl<'o> LearnerState<'o> {
         Ok(())
     }
 
-    /// The next queued episode of any source, if there is one.
+    /// The next queued episode of any source, if there is one: the sources take turns, so
+    /// actors on a source that always has an episode waiting (shared memory beside a busy
+    /// learner) do not starve the others (remote actors over gRPC).
     pub fn take_episode(&mut self) -> Result<Option<Arrival>, Error> {
-        for s in &mut self.sources {
-            if let Some(a) = s.take(&mut self.incoming, self.cfg.task, &self.shape)? {
+        let n = self.sources.len();
+        for k in 0..n {
+            let i = (self.next_source + k) % n;
+            if let Some(a) = self.sources[i].take(&mut self.incoming, self.cfg.task, &self.shape)? {
+                self.next_source = (i + 1) % n;
                 return Ok(Some(a));
             }
         }
