@@ -22,12 +22,17 @@ fi
 "$here/scripts/fetch-assets.sh"
 
 if [ $want_test -eq 1 ]; then
-  # chromium: the report test opens index.html headless (tests/report/run.sh).
-  if ! dpkg -s chromium > /dev/null 2>&1; then
+  # chromium: the report test opens index.html headless (tests/report/run.sh); Slurm and munge:
+  # the three-node cluster of tests/slurm/run.sh (deploy/slurm/local.sh starts its own daemons).
+  test_need=()
+  for pkg in chromium slurmctld slurmd slurm-client munge; do
+    dpkg -s "$pkg" > /dev/null 2>&1 || test_need+=("$pkg")
+  done
+  if [ ${#test_need[@]} -gt 0 ]; then
     sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_=sudo
-    echo "setup: installing chromium (for the report test)"
+    echo "setup: installing ${test_need[*]} (for the report and Slurm tests)"
     $sudo_ apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq chromium > /dev/null
+    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq "${test_need[@]}" > /dev/null
   fi
   venv="$here/.venv-ref"
   reqs=("$here/tests/conformance/requirements.txt" "$here/tests/crosscheck/requirements.txt"

@@ -4,9 +4,10 @@
 # command lines, the generated tables and the configuration reference), then
 # the conformance run against gymnasium-robotics, the update cross-check against PyTorch, a
 # 2-minute chaos soak, the readers of what runs write (TensorBoard, PyTorch + gymnasium-robotics,
-# a GIF decoder), and the compose deployment on this host's Docker Engine and the stack on a
+# a GIF decoder), the compose deployment on this host's Docker Engine and the stack on a
 # three-engine Docker Swarm made on this host (each skipped, saying why, when there is no Docker
-# Engine).
+# Engine), and the sbatch job on a three-node Slurm cluster made on this host (skipped without
+# root).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -38,3 +39,4 @@ tests/report/run.sh
 tests/deploy/manifests.sh
 tests/deploy/run.sh
 tests/swarm/run.sh
+tests/slurm/run.sh

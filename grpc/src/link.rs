@@ -105,9 +105,14 @@ impl GrpcLink {
                 .unwrap_or_default();
             (t.as_nanos() as u64) ^ (u64::from(std::process::id()) << 32)
         };
-        let host = std::fs::read_to_string("/etc/hostname")
+        // The kernel's host name (this UTS namespace's: a container's, a cluster node's), not
+        // /etc/hostname, which a namespace without its own mounts shares with the host.
+        let host = ["/proc/sys/kernel/hostname", "/etc/hostname"]
+            .iter()
+            .find_map(|f| std::fs::read_to_string(f).ok())
             .map(|h| h.trim().to_string())
-            .unwrap_or_else(|_| "unknown".into());
+            .filter(|h| !h.is_empty())
+            .unwrap_or_else(|| "unknown".into());
         let weights = Arc::new(Mutex::new(None));
         let link = GrpcLink {
             rt: Some(rt),
