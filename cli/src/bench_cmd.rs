@@ -24,8 +24,8 @@ pub enum BenchCommand {
     /// The learner's load ceiling: synthetic gRPC and shared-memory actors against a real
     /// learner on loopback (episodes/s stored, RSS, GetStatus latency, one stalled actor).
     Ingest(bench::ingest::IngestArgs),
-    /// Wall time to solved (100 test episodes of one epoch ≥ 0.9) per seed and median: each seed
-    /// a fresh `fetchrl train`, stopped once solved.
+    /// Wall time and core-seconds to solved (100 test episodes of one epoch ≥ 0.9, confirmed on
+    /// 100 more) per seed, median and worst: each seed a fresh `fetchrl train`, stopped once solved.
     Solve(study::solve::SolveArgs),
 }
 

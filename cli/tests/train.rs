@@ -274,9 +274,22 @@ fn assert_profile(dir: &Path, lives: u64, epochs: u64) {
     assert!(phase(profile.last().unwrap(), "test episodes") > 0.0);
 }
 
+/// A test of 100 episodes, or one stopped at the failure that decided it (the 11th); whether it
+/// reached 0.9.
+fn assert_decided_test(t: &serde_json::Value) -> bool {
+    let n = t["episodes"].as_u64().unwrap();
+    let rate = t["success_rate"].as_f64().unwrap();
+    assert!(n <= 100, "{t}");
+    if n < 100 {
+        assert_eq!(n as f64 - (rate * n as f64).round(), 11.0, "{t}");
+    }
+    n == 100 && rate >= 0.9
+}
+
 /// The solve checks of a run: on every epoch whose own test reached 0.9 until one passes, none
 /// after it (a resumed run included), each over 100 episodes (or stopped at its 11th failure) and
-/// ending after its epoch.
+/// ending after its epoch; a passing check is confirmed on 100 more, and only a confirmed one
+/// solves.
 fn assert_solve_checks(m: &[serde_json::Value]) {
     let mut solved = false;
     for line in m {
@@ -284,15 +297,12 @@ fn assert_solve_checks(m: &[serde_json::Value]) {
         let wanted = !solved && line["success_rate"].as_f64().unwrap() >= 0.9;
         assert_eq!(check.is_some(), wanted, "solve check on {line}");
         if let Some(c) = check {
-            let n = c["episodes"].as_u64().unwrap();
-            let rate = c["success_rate"].as_f64().unwrap();
+            let checked = assert_decided_test(c);
+            let confirm = c.get("confirm");
+            assert_eq!(confirm.is_some(), checked, "confirmed only once checked: {c}");
+            let confirmed = confirm.is_some_and(assert_decided_test);
             let passed = c["solved"].as_bool().unwrap();
-            assert!(n <= 100, "{c}");
-            assert_eq!(passed, n == 100 && rate >= 0.9, "{c}");
-            // One that stopped early did so at the failure that decided it: the 11th.
-            if n < 100 {
-                assert_eq!(n as f64 - (rate * n as f64).round(), 11.0, "{c}");
-            }
+            assert_eq!(passed, checked && confirmed, "{c}");
             assert!(c["wall_s"].as_f64().unwrap() >= line["wall_s"].as_f64().unwrap());
             solved = passed;
         }

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use replay::{Episode, EpisodeShape, Normalizers, ReplayConfig};
 use run_dir::metrics::{EpochMetrics, SolveCheck};
 use run_dir::solved::{self, SolvedAt};
+use transport::ipc::{Receiver, Sender};
 use transport::wire::{EvalRecord, WeightsRecord};
 use transport::{Ipc, IpcConfig, TransportError};
 
@@ -24,13 +25,20 @@ pub use runlog::{tb_dir, RunLog};
 
 /// When a run counts as solved — the one definition the evaluator, `bench solve` and the report
 /// use: success over `episodes` deterministic test episodes (100) of one epoch's weights is at
-/// least `success` (0.9). Ten test episodes per epoch are too few to call it (one lucky epoch
-/// passes), so an epoch whose own test reaches `success` gets the longer check.
+/// least `success` (0.9), and so is the success of the same weights over `confirm` (100) more
+/// on seeds no check used. Ten test episodes per epoch are too few to call it (one lucky epoch
+/// passes), so an epoch whose own test reaches `success` gets the longer check; and a run
+/// checks epoch after epoch until one passes, so the passing check is the luckiest of several
+/// and flatters the policy: the confirmation, on fresh episodes, does not. A policy whose true
+/// success is 0.85 passes a confirmation of 100 at 0.9 with probability 0.10; one of 0.9, 0.58;
+/// one of 0.95, 0.99.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolveRule {
     /// 0 = never check.
     pub episodes: usize,
     pub success: f64,
+    /// 0 = the check alone.
+    pub confirm: usize,
 }
 
 impl From<train_config::SolveConfig> for SolveRule {
@@ -38,8 +46,20 @@ impl From<train_config::SolveConfig> for SolveRule {
         SolveRule {
             episodes: c.episodes,
             success: c.success,
+            confirm: c.confirm,
         }
     }
+}
+
+/// The first test-episode index of a confirmation: far past any epoch's test and check (and
+/// `fetchrl eval`'s), so no confirmation episode was seen by a check.
+pub const CONFIRM_FROM: usize = 1 << 19;
+
+/// A check, and the confirmation of a passing one.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Checked {
+    pub check: EvalResult,
+    pub confirm: Option<EvalResult>,
 }
 
 impl SolveRule {
@@ -48,12 +68,44 @@ impl SolveRule {
         !already_solved && self.episodes > 0 && test.success_rate >= self.success
     }
 
-    /// The check of an epoch whose own test gave `test`: the episodes after those, up to the
-    /// rule's count, with the same epoch's test seeds; returns the result over all of them. A
-    /// check that can no longer pass stops there (11 failures of 100 at 0.9): a failing check
-    /// then costs about half, and a passing one runs in full.
+    /// The check of an epoch whose own test gave `test` (see [`SolveRule::check_only`]), and
+    /// when it passes, its confirmation: the rule's `confirm` episodes from [`CONFIRM_FROM`],
+    /// stopping too once it can no longer pass.
     #[allow(clippy::too_many_arguments)]
     pub fn check(
+        &self,
+        env: &mut FetchEnv,
+        policy: &mut Policy,
+        norm: &Normalizers,
+        rng: &mut rand_pcg::Pcg64,
+        epoch: usize,
+        test: &EvalResult,
+        scratch: &mut Episode,
+    ) -> Checked {
+        let check = self.check_only(env, policy, norm, rng, epoch, test, scratch);
+        let passed = self.passes(&check, self.episodes);
+        let confirm = (passed && self.confirm > 0).then(|| {
+            evaluate_episodes(
+                env,
+                policy,
+                norm,
+                rng,
+                epoch,
+                CONFIRM_FROM..CONFIRM_FROM + self.confirm,
+                self.failures_allowed(self.confirm),
+                scratch,
+                &mut |_, _, _| {},
+            )
+        });
+        Checked { check, confirm }
+    }
+
+    /// The check alone: the episodes after the epoch's own test, up to the rule's count, with
+    /// the same epoch's test seeds; the result over all of them. A check that can no longer pass
+    /// stops there (11 failures of 100 at 0.9): a failing check then costs about half, and a
+    /// passing one runs in full.
+    #[allow(clippy::too_many_arguments)]
+    pub fn check_only(
         &self,
         env: &mut FetchEnv,
         policy: &mut Policy,
@@ -89,14 +141,27 @@ impl SolveRule {
         total - needed.min(total)
     }
 
-    /// The check's record, `wall_s` being the run's seconds when it ended. A check that stopped
-    /// early (fewer episodes than the rule's) did not pass.
-    pub fn outcome(&self, r: &EvalResult, wall_s: f64) -> SolveCheck {
+    /// Whether `r` reached the bar over the `count` episodes asked (one that stopped early, with
+    /// fewer, did not).
+    fn passes(&self, r: &EvalResult, count: usize) -> bool {
+        r.episodes >= count && r.success_rate >= self.success
+    }
+
+    /// The record of a check and its confirmation, `wall_s` being the run's seconds when they
+    /// ended: solved when the check passed and, where the rule asks for one, the confirmation.
+    pub fn outcome(&self, c: &Checked, wall_s: f64) -> SolveCheck {
+        let checked = self.passes(&c.check, self.episodes);
+        let confirmed =
+            self.confirm == 0 || c.confirm.is_some_and(|r| self.passes(&r, self.confirm));
         SolveCheck {
-            episodes: r.episodes,
-            success_rate: r.success_rate,
-            solved: r.episodes >= self.episodes && r.success_rate >= self.success,
+            episodes: c.check.episodes,
+            success_rate: c.check.success_rate,
+            solved: checked && confirmed,
             wall_s,
+            confirm: c.confirm.map(|r| run_dir::Confirmation {
+                episodes: r.episodes,
+                success_rate: r.success_rate,
+            }),
         }
     }
 }
@@ -285,6 +350,96 @@ impl EvaluatorReport {
     }
 }
 
+/// The evaluator's ports to the learner: epochs and the learner's stop in, verdicts out.
+///
+/// The stop comes two ways. On the weights service a record is read once, so the stop it
+/// carries is kept until a newer record says otherwise (a restarted learner). But iceoryx2 hands
+/// a record only to subscribers connected before its publisher left, and an evaluator busy with a
+/// long solve check can miss a short learner life whole (a restart with `--continue` that is
+/// stopped at once): so the learner also leaves its stop in the spool, which counts once this
+/// evaluator has heard of nothing newer (a marker left by an earlier life is older than anything
+/// the next life sends, and that life removes it).
+struct LearnerLink {
+    _ipc: Ipc,
+    epochs: Receiver,
+    verdicts: Sender,
+    weights: Receiver,
+    spool: transport::EpochSpool,
+    latest: WeightsRecord,
+    stop_at: Option<usize>,
+    /// The newest weight version received on any port; 0 before the first.
+    newest: u64,
+    marker: WeightsRecord,
+}
+
+impl LearnerLink {
+    fn open(opts: &EvaluatorOptions, shutdown: Arc<AtomicBool>) -> Result<Self, TransportError> {
+        let ipc = Ipc::open("evaluator", opts.ipc)?;
+        Ok(LearnerLink {
+            epochs: ipc.epoch_weights_subscriber()?,
+            verdicts: ipc.eval_sender(shutdown)?,
+            weights: ipc.weights_subscriber()?,
+            _ipc: ipc,
+            spool: transport::EpochSpool::new(&opts.run_dir),
+            latest: WeightsRecord::default(),
+            stop_at: None,
+            newest: 0,
+            marker: WeightsRecord::default(),
+        })
+    }
+
+    /// Notes a record taken from the epochs (queue or spool).
+    fn heard(&mut self, version: u64) {
+        self.newest = self.newest.max(version);
+    }
+
+    /// The epoch the learner stopped at, if its latest word is a stop.
+    fn stopped_at(&mut self) -> Result<Option<usize>, TransportError> {
+        let (latest, at, newest) = (&mut self.latest, &mut self.stop_at, &mut self.newest);
+        self.weights.receive_latest(|b| {
+            let ok = latest.decode_into(b).is_ok();
+            *at = (ok && latest.stop).then_some(latest.epoch as usize);
+            if ok {
+                *newest = (*newest).max(latest.version);
+            }
+        })?;
+        if self.stop_at.is_some() || self.newest == 0 {
+            return Ok(self.stop_at);
+        }
+        let marked = self
+            .spool
+            .stop()
+            .is_some_and(|b| self.marker.decode_into(&b).is_ok());
+        Ok(
+            (marked && self.marker.stop && self.marker.version >= self.newest)
+                .then_some(self.marker.epoch as usize),
+        )
+    }
+
+    /// The stop has ended this evaluator: its record on disk has done its work, and left there
+    /// it could end the evaluator of a resumed run that starts before its learner.
+    fn stop_taken(&self) {
+        let _ = self.spool.clear_stop();
+    }
+
+    /// Hands the learner an epoch's verdict, waiting for a learner that is restarting. A learner
+    /// that stopped at or after this epoch takes no more verdicts: metrics.jsonl already holds
+    /// this one, so the evaluator goes on rather than wait for a receiver that will not come.
+    fn send_verdict(&mut self, bytes: &[u8], epoch: usize) -> Result<(), EvaluatorError> {
+        loop {
+            match self.verdicts.try_send(bytes) {
+                Ok(true) | Err(TransportError::Shutdown) => return Ok(()),
+                Ok(false) => {}
+                Err(e) => return Err(e.into()),
+            }
+            if self.stopped_at()?.is_some_and(|at| epoch <= at) {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
 /// Evaluates every epoch's weights as they arrive, until the learner says stop (or `shutdown`).
 pub fn run(
     opts: &EvaluatorOptions,
@@ -309,16 +464,12 @@ pub fn run(
         action_dim: fetch_env::ACTION_DIM,
     };
     let mut env = FetchEnv::with_reward(opts.task, assets, opts.reward_type)?;
-    let ipc = Ipc::open("evaluator", opts.ipc)?;
-    let epochs_rx = ipc.epoch_weights_subscriber()?;
-    let weights_rx = ipc.weights_subscriber()?;
-    let eval_tx = ipc.eval_sender(shutdown.clone())?;
     let mut log = RunLog::open(&opts.run_dir, "evaluator")?;
 
     let mut norm = Normalizers::new(&shape, &opts.replay);
     let mut policy: Option<Policy> = None;
     let mut record = WeightsRecord::default();
-    let mut latest = WeightsRecord::default();
+    let mut link = LearnerLink::open(opts, shutdown.clone())?;
     let mut scratch = Episode::with_shape(shape);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
     // Epochs already in metrics.jsonl (a restarted evaluator, a resumed run) are not evaluated
@@ -342,7 +493,7 @@ pub fn run(
         match spool.take(evaluated as u32 + 1) {
             Some(b) => decode(&b),
             None => {
-                epochs_rx.receive(decode)?;
+                link.epochs.receive(decode)?;
             }
         }
         if let Some(e) = bad {
@@ -350,6 +501,9 @@ pub fn run(
             // A damaged spool file is not read twice; the queue may still bring that epoch.
             spool.done_through(evaluated as u32 + 1);
             continue;
+        }
+        if pending && record.run_id == opts.ipc.run_id {
+            link.heard(record.version);
         }
         if pending && record.epoch as usize > evaluated && record.run_id == opts.ipc.run_id {
             let received = Instant::now();
@@ -428,26 +582,20 @@ pub fn run(
                 mean_final_distance: r.mean_final_distance,
             }
             .encode(&mut bytes);
-            match eval_tx.send(&bytes) {
-                Ok(()) | Err(TransportError::Shutdown) => {}
-                Err(e) => return Err(e.into()),
-            }
+            link.send_verdict(&bytes, epoch)?;
             evaluated = epoch;
             if log.pending() == 0 {
                 spool.done_through(epoch as u32);
             }
             if record.stop {
+                link.stop_taken();
                 return Ok(log.retry().map(|()| ended(evaluated, report))?);
             }
             continue;
         }
         // A stop without a new epoch (the run was interrupted) also ends the evaluator.
-        let mut stop = false;
-        weights_rx.receive_latest(|b| {
-            stop =
-                latest.decode_into(b).is_ok() && latest.stop && latest.epoch as usize <= evaluated
-        })?;
-        if stop {
+        if link.stopped_at()?.is_some_and(|at| at <= evaluated) {
+            link.stop_taken();
             return Ok(log.retry().map(|()| ended(evaluated, report))?);
         }
         std::thread::sleep(Duration::from_millis(10));

@@ -130,6 +130,9 @@ fn write_scalars(
     }
     if let Some(c) = m.solve {
         values.push(("eval/solve_check_success_rate".into(), c.success_rate));
+        if let Some(k) = c.confirm {
+            values.push(("eval/solve_confirm_success_rate".into(), k.success_rate));
+        }
     }
     for a in actors {
         values.push((format!("actors/{}/episodes", a.actor_id), a.episodes as f64));

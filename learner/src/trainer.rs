@@ -196,8 +196,8 @@ impl Trainer {
         })
     }
 
-    /// The solve check of this epoch, when its own test reached the bar.
-    fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<EvalResult> {
+    /// The solve check of this epoch (and its confirmation), when its own test reached the bar.
+    fn solve_check(&mut self, epoch: usize, test: &EvalResult) -> Option<evaluator::Checked> {
         let rule = evaluator::SolveRule::from(self.core.cfg.solve);
         rule.wants_check(self.solved, test).then(|| {
             rule.check(

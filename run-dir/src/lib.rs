@@ -38,7 +38,7 @@ pub mod sweep;
 
 pub use checkpoint::{ActorMark, Counters};
 pub use eval::EvalReport;
-pub use metrics::{EpochMetrics, SolveCheck};
+pub use metrics::{Confirmation, EpochMetrics, SolveCheck};
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

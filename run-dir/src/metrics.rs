@@ -53,9 +53,24 @@ pub struct SolveCheck {
     /// when it stopped once it could no longer pass.
     pub episodes: usize,
     pub success_rate: f64,
+    /// The check passed and, where the rule asks for one, so did its confirmation.
     pub solved: bool,
-    /// The run's seconds when the check ended (its time counts toward time to solve).
+    /// The run's seconds when the check (and its confirmation) ended: its time counts toward
+    /// time to solve.
     pub wall_s: f64,
+    /// The confirmation of a passing check: test episodes of the same weights on seeds no check
+    /// or test used. Absent where the check failed or the rule asks for none (and in runs
+    /// before confirmations, whose `solved` is the check's alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm: Option<Confirmation>,
+}
+
+/// Test episodes that confirm a passing solve check, and their success.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Confirmation {
+    /// As many as the rule asks, or fewer when it stopped once it could no longer pass.
+    pub episodes: usize,
+    pub success_rate: f64,
 }
 
 /// The run's epochs. A missing file is an error (see [`read_or_none`]).
@@ -172,6 +187,7 @@ mod tests {
                 success_rate: 0.9,
                 solved,
                 wall_s: epoch as f64,
+                confirm: None,
             }),
         }
     }

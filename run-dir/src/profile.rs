@@ -22,6 +22,11 @@ pub struct Life {
     pub first_epoch: usize,
     pub last_epoch: usize,
     pub wall_s: f64,
+    /// The process's CPU time (user and system, all its threads) over this life: its core-seconds,
+    /// which move less between machines and loads than wall time. Absent in runs before it was
+    /// recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
     pub phases: Vec<Phase>,
 }
 
@@ -38,6 +43,7 @@ impl Life {
             first_epoch: epochs.0,
             last_epoch: epochs.1,
             wall_s: wall.as_secs_f64(),
+            cpu_s: None,
             phases: Vec::new(),
         }
     }
@@ -57,15 +63,26 @@ impl Life {
         self.phase("other", rest)
     }
 
-    /// Appends this life to the run's profile; a failure is said, never fatal (the run's own
-    /// results are written already).
+    /// Appends this life to the run's profile, with the process's CPU time so far (a life is
+    /// recorded as its process ends); a failure is said, never fatal (the run's own results are
+    /// written already).
     pub fn record(self, run: &Path) {
-        let life = self.with_rest();
+        let mut life = self.with_rest();
+        life.cpu_s = life.cpu_s.or_else(process_cpu_s);
         let path = dir(run).join(format!("{}.jsonl", life.process));
         if let Err(e) = crate::append_line(&path, &life) {
             eprintln!("{}: profile not written: {e}", life.process);
         }
     }
+}
+
+/// This process's CPU time so far, user and system, every thread (`getrusage(RUSAGE_SELF)`).
+pub fn process_cpu_s() -> Option<f64> {
+    // SAFETY: getrusage writes one rusage into the zeroed value we own.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    let ok = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0;
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    ok.then(|| secs(u.ru_utime) + secs(u.ru_stime))
 }
 
 /// A process's lives summed: seconds per epoch of each phase.
@@ -75,6 +92,9 @@ pub struct ProcessProfile {
     pub lives: usize,
     pub epochs: usize,
     pub wall_s: f64,
+    /// CPU seconds over its lives, where every life recorded them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
     /// (phase, seconds per epoch), in the order the process names them.
     pub per_epoch: Vec<Phase>,
 }
@@ -129,6 +149,7 @@ fn summed(file: &Path) -> Result<ProcessProfile, Error> {
         lives: lives.len(),
         epochs,
         wall_s: lives.iter().map(|l| l.wall_s).sum(),
+        cpu_s: lives.iter().map(|l| l.cpu_s).sum(),
         per_epoch,
     })
 }
@@ -139,6 +160,34 @@ mod tests {
 
     fn secs(s: f64) -> Duration {
         Duration::from_secs_f64(s)
+    }
+
+    #[test]
+    fn a_life_records_the_cpu_time_its_process_spent() {
+        let before = process_cpu_s().expect("getrusage");
+        // Work until the kernel has counted 50 ms of it (however busy the machine is).
+        let deadline = std::time::Instant::now() + Duration::from_secs(120);
+        let mut x = 0u64;
+        while process_cpu_s().unwrap() - before < 0.05 {
+            for i in 0..100_000u64 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+            }
+            assert!(std::time::Instant::now() < deadline, "no CPU time counted");
+        }
+        std::hint::black_box(x);
+        let run = crate::scratch("profile-cpu");
+        Life::new("learner", (0, 1), secs(1.0)).record(&run);
+        let p = read(&run).unwrap();
+        let cpu = p[0].cpu_s.expect("recorded");
+        assert!(cpu >= before + 0.05, "{cpu} after {before}");
+        // A life written before CPU time was recorded leaves the sum unknown, not low.
+        let old =
+            r#"{"process":"learner","first_epoch":1,"last_epoch":2,"wall_s":1.0,"phases":[]}"#;
+        let mut text = std::fs::read_to_string(dir(&run).join("learner.jsonl")).unwrap();
+        text += old;
+        text += "\n";
+        std::fs::write(dir(&run).join("learner.jsonl"), text).unwrap();
+        assert_eq!(read(&run).unwrap()[0].cpu_s, None);
     }
 
     #[test]

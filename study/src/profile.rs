@@ -26,8 +26,11 @@ pub fn table(profiles: &[ProcessProfile]) -> String {
         } else {
             String::new()
         };
+        let cpu = p.cpu_s.map_or(String::new(), |c| {
+            format!(", {:.1} core-s", c / p.epochs.max(1) as f64)
+        });
         out += &format!(
-            "  {} ({} epochs, {:.1} s per epoch{lives})\n",
+            "  {} ({} epochs, {:.1} s{cpu} per epoch{lives})\n",
             p.process,
             p.epochs,
             p.wall_s / p.epochs.max(1) as f64
@@ -42,6 +45,15 @@ pub fn table(profiles: &[ProcessProfile]) -> String {
             );
         }
     }
+    let cpus: Option<f64> = profiles.iter().map(|p| p.cpu_s).sum();
+    let epochs = profiles.iter().map(|p| p.epochs).max().unwrap_or(0);
+    if let (Some(c), true) = (cpus, epochs > 0) {
+        out += &format!(
+            "  all processes: {:.0} core-seconds, {:.2} per epoch\n",
+            c,
+            c / epochs as f64
+        );
+    }
     out
 }
 
@@ -55,8 +67,11 @@ pub fn headline(profiles: &[ProcessProfile]) -> String {
                 .iter()
                 .max_by(|a, b| a.seconds.total_cmp(&b.seconds))?;
             let total: f64 = p.per_epoch.iter().map(|q| q.seconds).sum();
+            let cpu = p.cpu_s.map_or(String::new(), |c| {
+                format!(", {:.1} core-s", c / p.epochs.max(1) as f64)
+            });
             Some(format!(
-                "{}: {} {:.1} s of {:.1} s",
+                "{}: {} {:.1} s of {:.1} s{cpu}",
                 p.process, top.name, top.seconds, total
             ))
         })
@@ -170,8 +185,11 @@ mod tests {
         }];
         assert_eq!(bound(&idle_only), None);
         let table = table(&p);
+        // Each life records the core-seconds its process had spent (this test's, here).
         assert!(
-            table.contains("learner (5 epochs, 3.0 s per epoch, 2 lives)"),
+            table.contains("learner (5 epochs, 3.0 s, ")
+                && table.contains(" core-s per epoch, 2 lives)")
+                && table.contains("all processes: "),
             "{table}"
         );
         std::fs::remove_dir_all(&run).ok();

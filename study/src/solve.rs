@@ -61,12 +61,29 @@ pub struct SeedOutcome {
     /// The passing check's success (or the best check's, when none passed).
     pub check_success: Option<f64>,
     pub check_episodes: Option<usize>,
+    /// The success of the passing check's confirmation, on episodes no check used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm_success: Option<f64>,
+    /// The first check that passed, confirmed or not (the solve as the check alone calls it):
+    /// its epoch and the run's clock then.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_check: Option<FirstCheck>,
+    /// The CPU seconds of all the run's processes (their profiles), where each recorded them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub core_s: Option<f64>,
     /// Why it is not solved (budget, run ended, run failed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub why_not: Option<String>,
     /// Where the run's time went (`fetchrl profile`), once its processes had stopped.
     #[serde(default)]
     pub profile: Vec<ProcessProfile>,
+}
+
+/// A run's first passing check.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FirstCheck {
+    pub epoch: usize,
+    pub run_wall_s: f64,
 }
 
 /// The bench's result (`OUT/solve.json`, or `--json`).
@@ -275,6 +292,9 @@ fn run_seed(
     }
     let mut outcome = outcome_of(seed, wall_s, &run_dir::metrics::read_or_none(dir)?, why_not);
     outcome.profile = run_dir::profile::read(dir).unwrap_or_default();
+    outcome.core_s = (!outcome.profile.is_empty())
+        .then(|| outcome.profile.iter().map(|p| p.cpu_s).sum::<Option<f64>>())
+        .flatten();
     let text = serde_json::to_string_pretty(&outcome)?;
     std::fs::write(dir.join("solve.json"), format!("{text}\n"))
         .with_context(|| format!("writing {}", dir.join("solve.json").display()))?;
@@ -327,6 +347,20 @@ fn outcome_of(
         env_steps: at.map_or(0, |m| m.env_steps),
         check_success: check.map(|c| c.success_rate),
         check_episodes: check.map(|c| c.episodes),
+        confirm_success: passed
+            .and_then(|m| m.solve)
+            .and_then(|c| c.confirm)
+            .map(|k| k.success_rate),
+        // A confirmation runs only after a passing check; before confirmations, a pass is solved.
+        first_check: metrics
+            .iter()
+            .find_map(|m| {
+                m.solve
+                    .filter(|c| c.solved || c.confirm.is_some())
+                    .map(|c| (m.epoch, c.wall_s))
+            })
+            .map(|(epoch, run_wall_s)| FirstCheck { epoch, run_wall_s }),
+        core_s: None,
         why_not: if passed.is_some() { None } else { why_not },
         profile: Vec::new(),
     }
@@ -366,8 +400,9 @@ fn summarise<'a>(args: &'a SolveArgs, seeds: &'a [SeedOutcome]) -> Summary<'a> {
         preset: args.preset,
         overrides: &args.overrides,
         budget_min: args.budget_min,
-        definition: "success over 100 deterministic test episodes of one epoch's weights ≥ 0.9 \
-                     (solve.episodes, solve.success)"
+        definition: "success over 100 deterministic test episodes of one epoch's weights ≥ 0.9, \
+                     confirmed by 100 more on seeds no check used (solve.episodes, solve.success, \
+                     solve.confirm)"
             .into(),
         seeds,
         solved,
@@ -425,19 +460,36 @@ fn print_table(s: &Summary) {
         s.budget_min
     );
     println!(
-        "{:>6} {:>7} {:>9} {:>8} {:>7} {:>10} {:>7}",
-        "seed", "solved", "wall min", "run min", "epoch", "env steps", "check"
+        "{:>9} {:>7} {:>9} {:>8} {:>7} {:>10} {:>7} {:>8} {:>7} {:>15}",
+        "seed",
+        "solved",
+        "wall min",
+        "run min",
+        "epoch",
+        "env steps",
+        "check",
+        "confirm",
+        "core-s",
+        "first check at"
     );
+    let two = |x: Option<f64>| x.map_or("—".into(), |c| format!("{c:.2}"));
     for o in s.seeds {
         println!(
-            "{:>6} {:>7} {:>9.1} {:>8} {:>7} {:>10} {:>7}",
+            "{:>9} {:>7} {:>9.1} {:>8} {:>7} {:>10} {:>7} {:>8} {:>7} {:>15}",
             o.seed,
             if o.solved { "yes" } else { "no" },
             o.wall_s / 60.0,
             min(o.run_wall_s),
             o.epochs,
             o.env_steps,
-            o.check_success.map_or("—".into(), |c| format!("{c:.2}"))
+            two(o.check_success),
+            two(o.confirm_success),
+            o.core_s.map_or("—".into(), |c| format!("{c:.0}")),
+            o.first_check.map_or("—".into(), |f| format!(
+                "{}, {:.1} min",
+                f.epoch,
+                f.run_wall_s / 60.0
+            )),
         );
     }
     println!(

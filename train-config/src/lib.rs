@@ -109,7 +109,8 @@ pub struct TrainConfig {
 }
 
 /// Solved = success over `episodes` deterministic test episodes of one epoch's weights ≥
-/// `success`; the check runs on the epochs whose own test reaches `success`, until one passes.
+/// `success`, and over `confirm` more on seeds no check used; the check runs on the epochs whose
+/// own test reaches `success`, until one passes and is confirmed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolveConfig {
@@ -118,6 +119,12 @@ pub struct SolveConfig {
     pub episodes: usize,
     /// The success over the check's episodes that counts as solved. Valid: 0 to 1.
     pub success: f64,
+    /// Test episodes on seeds no check used that a passing check's weights must also pass (at
+    /// `success`) to count as solved: the passing check is the luckiest of several, so its own
+    /// score flatters. 0 = the check alone. Valid: ≥ 0.
+    // A config.toml without it was written before confirmations: its runs had none.
+    #[serde(default)]
+    pub confirm: usize,
 }
 
 impl Default for SolveConfig {
@@ -125,6 +132,7 @@ impl Default for SolveConfig {
         SolveConfig {
             episodes: 100,
             success: 0.9,
+            confirm: 100,
         }
     }
 }

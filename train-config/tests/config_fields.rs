@@ -77,6 +77,10 @@ const FIELDS: &[(&str, Result<&str, &str>)] = &[
     ("grpc.tls_key", Ok("\"/key.pem\"")),
     ("solve.episodes", Err("0 = no check; any count is a choice")),
     ("solve.success", Ok("1.5")),
+    (
+        "solve.confirm",
+        Err("0 = the check alone; any count is a choice"),
+    ),
 ];
 
 fn resolve(overrides: &[String]) -> Result<TrainConfig, String> {

@@ -46,6 +46,32 @@ impl EpochSpool {
         std::fs::read(self.path(epoch)).ok()
     }
 
+    fn stop_path(&self) -> PathBuf {
+        self.dir.join("stop.record")
+    }
+
+    /// Keeps the learner's stop record (whole or not at all), for an evaluator that missed it on
+    /// the weights service.
+    pub fn put_stop(&self, record: &[u8]) -> std::io::Result<()> {
+        std::fs::create_dir_all(&self.dir)?;
+        let tmp = self.dir.join(".stop.tmp");
+        std::fs::write(&tmp, record)?;
+        std::fs::rename(&tmp, self.stop_path())
+    }
+
+    /// The stop record a learner left, if any.
+    pub fn stop(&self) -> Option<Vec<u8>> {
+        std::fs::read(self.stop_path()).ok()
+    }
+
+    /// Removes an earlier life's stop record (a learner starting).
+    pub fn clear_stop(&self) -> std::io::Result<()> {
+        match std::fs::remove_file(self.stop_path()) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+            _ => Ok(()),
+        }
+    }
+
     /// Whether an epoch later than `epoch` is waiting (the evaluator is behind).
     pub fn has_after(&self, epoch: u32) -> bool {
         self.epochs().last().is_some_and(|&e| e > epoch)
@@ -96,6 +122,16 @@ mod tests {
         }
         assert_eq!(spool.take(5), None, "the oldest beyond KEEP were dropped");
         assert_eq!(spool.take(6), Some(6u32.to_le_bytes().to_vec()));
+        assert_eq!(spool.stop(), None);
+        spool.put_stop(b"stop").unwrap();
+        assert_eq!(spool.stop(), Some(b"stop".to_vec()));
+        assert!(
+            !spool.has_after(KEEP as u32 + 5),
+            "the stop record is no epoch"
+        );
+        spool.clear_stop().unwrap();
+        assert_eq!(spool.stop(), None);
+        spool.clear_stop().unwrap();
         spool.done_through(10);
         assert_eq!(spool.take(10), None);
         assert_eq!(spool.epochs().first(), Some(&11));

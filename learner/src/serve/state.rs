@@ -124,6 +124,10 @@ impl<'o> LearnerState<'o> {
             incoming: EpisodeRecord::default(),
             spool: transport::EpochSpool::new(&opts.run_dir),
         };
+        // An earlier life's stop no longer holds: this life goes on.
+        if let Err(e) = state.spool.clear_stop() {
+            eprintln!("learner: cannot remove the last life's stop record: {e}");
+        }
         state.tell_status(RunState::Training);
         if let Some((server, _)) = &state.grpc {
             write_grpc_addr(&opts.run_dir, server.local_addr())?;
@@ -151,6 +155,13 @@ impl<'o> LearnerState<'o> {
         self.lag.sent(self.record.version, self.record.updates);
         if let Some((server, _)) = &self.grpc {
             server.publish_weights(self.versions.current(), &self.bytes);
+        }
+        if stop {
+            // On disk too: an evaluator busy through this learner's whole life never connected
+            // to its publisher, and would miss the stop there.
+            if let Err(e) = self.spool.put_stop(&self.bytes) {
+                eprintln!("learner: cannot leave the stop for the evaluator: {e}");
+            }
         }
         self.weights_tx.publish(&self.bytes).map_err(Error::from)
     }
