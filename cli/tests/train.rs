@@ -299,7 +299,11 @@ fn assert_solve_checks(m: &[serde_json::Value]) {
         if let Some(c) = check {
             let checked = assert_decided_test(c);
             let confirm = c.get("confirm");
-            assert_eq!(confirm.is_some(), checked, "confirmed only once checked: {c}");
+            assert_eq!(
+                confirm.is_some(),
+                checked,
+                "confirmed only once checked: {c}"
+            );
             let confirmed = confirm.is_some_and(assert_decided_test);
             let passed = c["solved"].as_bool().unwrap();
             assert_eq!(passed, checked && confirmed, "{c}");

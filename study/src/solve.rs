@@ -109,7 +109,8 @@ struct Summary<'a> {
     bound: Option<(u64, crate::profile::Bound)>,
 }
 
-/// Issue 13's time-to-solve targets on the project's 2 vCPUs: medians over 3 seeds.
+/// Issue 49's time-to-solve targets on the project's 2 vCPUs: medians (and the slowest seed,
+/// where named) over 5 seeds never used before.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Target {
     pub median_min: f64,
@@ -127,9 +128,9 @@ impl Target {
             })
         };
         match (task, algo) {
-            (Task::Push, Algo::Ddpg) => t(5.0, Some(7.0)),
-            (Task::Push, Algo::Td3 | Algo::Sac) => t(10.0, None),
-            (Task::PickAndPlace, Algo::Ddpg) => t(15.0, None),
+            (Task::Push, Algo::Ddpg) => t(5.0, Some(6.0)),
+            (Task::Push, Algo::Td3 | Algo::Sac) => t(8.0, None),
+            (Task::PickAndPlace, Algo::Ddpg) => t(10.0, None),
             _ => None,
         }
     }
@@ -534,12 +535,12 @@ mod tests {
         let v = Verdict::judge(push_ddpg, Some(8.9 * 60.0), Some(9.6 * 60.0));
         assert!(!v.met);
         assert!((v.median_ratio.unwrap() - 1.78).abs() < 1e-9);
-        assert!((v.worst_ratio.unwrap() - 9.6 / 7.0).abs() < 1e-9);
+        assert!((v.worst_ratio.unwrap() - 9.6 / 6.0).abs() < 1e-9);
         assert!(v.describe().contains("1.78x over"), "{}", v.describe());
         // Inside the median but past the worst seed's limit: not met.
-        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(7.5 * 60.0));
+        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(6.5 * 60.0));
         assert!(!v.met && v.median_ratio.unwrap() < 1.0);
-        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(6.0 * 60.0));
+        let v = Verdict::judge(push_ddpg, Some(4.0 * 60.0), Some(5.5 * 60.0));
         assert!(v.met, "{}", v.describe());
         // An unsolved median seed has no ratio and never meets the target.
         let v = Verdict::judge(push_ddpg, None, None);
@@ -547,7 +548,8 @@ mod tests {
         assert!(v.describe().contains("a seed unsolved"));
         // No worst-seed limit for TD3: the median alone decides.
         let td3 = Target::of(Task::Push, Algo::Td3).unwrap();
-        assert!(Verdict::judge(td3, Some(9.0 * 60.0), None).met);
+        assert!(Verdict::judge(td3, Some(7.5 * 60.0), None).met);
+        assert!(!Verdict::judge(td3, Some(8.5 * 60.0), None).met);
         assert_eq!(Target::of(Task::Slide, Algo::Sac), None);
     }
 }
