@@ -50,7 +50,10 @@ for cfg in glob.glob("results/study/*/*/config.toml"):
     t, a, p = c["task"], c["agent"]["algo"], c["preset"]
     own = flat(tomllib.load(open(os.path.join(work, f"preset-{t}-{a}-{p}.toml"), "rb")))
     ran = flat(c)
-    differ = [k for k in set(own) | set(ran) if not k.startswith(how) and own.get(k) != ran.get(k)]
+    # A field the cell's file lacks is newer than the cell's commit (its starts.jsonl names it):
+    # nothing to compare (such a field reads as the behaviour before it, e.g. solve.confirm 0).
+    differ = [k for k in set(own) | set(ran)
+              if not k.startswith(how) and k in ran and own.get(k) != ran.get(k)]
     assert not differ, f"{cfg}: not of its preset: {differ}"
     groups.add((p, t, a))
     cells += 1
