@@ -68,7 +68,7 @@ impl SolveRule {
         !already_solved && self.episodes > 0 && test.success_rate >= self.success
     }
 
-    /// The check of an epoch whose own test gave `test` (see [`SolveRule::check_only`]), and
+    /// The check of an epoch whose own test gave `test` (the check alone below), and
     /// when it passes, its confirmation: the rule's `confirm` episodes from [`CONFIRM_FROM`],
     /// stopping too once it can no longer pass.
     #[allow(clippy::too_many_arguments)]
@@ -105,7 +105,7 @@ impl SolveRule {
     /// stops there (11 failures of 100 at 0.9): a failing check then costs about half, and a
     /// passing one runs in full.
     #[allow(clippy::too_many_arguments)]
-    pub fn check_only(
+    fn check_only(
         &self,
         env: &mut FetchEnv,
         policy: &mut Policy,
